@@ -7,14 +7,15 @@
     vifs stability [--out DIR]   modes of hover, A and B, Floquet multipliers, Bode plots
     vifs terrain [--out DIR]     terrain following by optic flow (reference Fig. 17)
     vifs wingbeat [--objective]  optimal hovering wingbeat by direct collocation
+    vifs maneuver --kind KIND    minimum-time yaw turn, lateral hop or climb, hover to hover
 
 Common options (every subcommand): --species NAME_OR_TOML, --set SECTION.KEY=VALUE (repeatable),
 --json (one JSON object on stdout and nothing else there; SI units, named in each key).
 
 Exit codes: 0 success; 2 bad input (one line on stderr: "vifs: error: ..."); 3 a simulation
-diverged; 4 an optimisation found no solution (no hover trim); 1 a file could not be written;
-130 interrupted. `main(argv)` returns the code instead of exiting, so tests and scripts can
-call it.
+diverged; 4 an optimisation found no solution (no hover trim, no wingbeat, no maneuver); 1 a
+file could not be written; 130 interrupted. `main(argv)` returns the code instead of exiting, so
+tests and scripts can call it.
 """
 
 from __future__ import annotations
@@ -501,6 +502,36 @@ def cmd_wingbeat(args) -> int:
     return EXIT_OK
 
 
+def cmd_maneuver(args) -> int:
+    from ocp.collocation import OCPError
+
+    from .maneuver_report import format_maneuver, maneuver_figure, run_maneuver_study
+    from .trim import TrimError
+
+    ins = load_insect(args.species, args.set)
+    out = _out_dir(args.out)
+    size = None
+    if args.size is not None and not math.isfinite(args.size):
+        raise UsageError(f"--size = {args.size}; expected a finite number (deg for yaw, mm "
+                         "for hop and climb)")
+    if args.size is not None:  # degrees for a turn, millimetres for a hop or a climb
+        size = math.radians(args.size) if args.kind == "yaw" else args.size * 1e-3
+    try:
+        rep = run_maneuver_study(ins, args.kind, size=size, n_beats=args.beats)
+    except (OCPError, TrimError) as e:  # ManeuverError is an OCPError
+        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
+        return EXIT_INFEASIBLE
+    record = {**rep.to_dict(), "source": ins.source, "set": _settings(args.set)}
+    text = format_maneuver(rep)
+    if out is not None:
+        stem = f"maneuver_{args.kind}"
+        written = [save_figure(out / f"{stem}.png", maneuver_figure(rep), dpi=120),
+                   write_json(out / f"{stem}.json", record)]
+        text += "\n\nwrote " + ", ".join(str(p) for p in written)
+    _emit(args, record, text)
+    return EXIT_OK
+
+
 def _out_dir(path):
     if path is None:
         return None
@@ -678,6 +709,27 @@ def build_parser() -> argparse.ArgumentParser:
                    help="collocation intervals over the wingbeat (default 40)")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plot and JSON here")
     p.set_defaults(func=cmd_wingbeat)
+
+    p = sub.add_parser(
+        "maneuver", parents=[common], help="optimal maneuver from hover to hover",
+        description="A yaw turn (default 90 deg), a lateral hop or a climb (default three wing "
+                    "lengths) from hover to hover, on the wingbeat-averaged model with the wing "
+                    "kinematics held once per wingbeat, inside the torque limit, the stroke "
+                    "range and the parameter ranges: in minimum time (whole wingbeats), or at "
+                    "minimum effort in --beats wingbeats. The optimum is re-simulated, and its "
+                    "per-wingbeat kinematics are played open loop on the full flapping model; "
+                    "the report says how far that ends from the averaged prediction. "
+                    "A minimum-time 90 deg turn takes a few minutes. --out DIR writes "
+                    "maneuver_KIND.png and .json. Exit code 4 when the maneuver cannot be "
+                    "flown (the message names the constraint).")
+    p.add_argument("--kind", required=True, choices=["yaw", "hop", "climb"],
+                   help="yaw: turn to the left; hop: sideways to the left; climb: up")
+    p.add_argument("--size", type=float, default=None, metavar="X",
+                   help="the turn in deg (yaw) or the distance in mm (hop, climb)")
+    p.add_argument("--beats", type=_positive_int(1), default=None, metavar="N",
+                   help="fly it in N wingbeats at minimum effort instead of minimum time")
+    p.add_argument("--out", metavar="DIR", default=None, help="write the plot and JSON here")
+    p.set_defaults(func=cmd_maneuver)
 
     return parser
 

@@ -9,7 +9,7 @@ In one process:
   wingbeat, warm   a 1 % heavier vehicle (a new problem: the mass is a number in the model)
                    warm-started from the cold optimum's primal and dual values
   wingbeat, kinematic   the best kinematics-family wingbeat (phase quadrature, IPOPT)
-  maneuvers        yaw, hop, climb on the averaged model (when ocp/maneuver.py exists)
+  maneuvers        climb, hop, yaw in minimum time on the averaged model (--no-maneuvers skips)
 Each figure is the best of --repeats runs. Aims (issue): hovering wingbeat under 2 s cold and
 under 0.5 s warm on a 2-core machine.
 """
@@ -74,18 +74,18 @@ def wingbeat_figures(ins, n_intervals, repeats) -> dict:
     return {"cold": c, "warm_1pct_heavier": w, "kinematic": k}
 
 
-def maneuver_figures(ins) -> dict:
-    try:
-        from analysis import maneuver_report  # noqa: F401  (the study computes the trim)
-    except ImportError:
-        return {}
+def maneuver_figures(ins, kinds=("climb", "hop", "yaw")) -> dict:
+    """Each standard maneuver in minimum time (the whole study: trim, NLPs, verification,
+    playback), with the optimiser's share: NLPs, IPOPT iterations and their wall time."""
     from analysis.maneuver_report import run_maneuver_study
 
     out = {}
-    for kind in ("yaw", "hop", "climb"):
+    for kind in kinds:
         t, rep = timed(lambda kind=kind: run_maneuver_study(ins, kind))
-        d = rep.to_dict()
-        out[kind] = {"study_s": t, "solver": d.get("solver", d.get("stats"))}
+        r = rep.result
+        out[kind] = {"study_s": t, "n_beats": r.n_beats, "nlps": len(r.solves),
+                     "iterations": r.iterations, "solver_s": r.solve_time,
+                     "time_problem_converged": r.minimum_time["time_problem_converged"]}
     return out
 
 
@@ -120,7 +120,9 @@ def main(argv=None) -> int:
         print(f"  aim {name} <= {v['aim']} s: reached {v['reached']:.3f} s "
               f"({'met' if v['met'] else 'NOT met'})")
     for kind, v in r.get("maneuvers", {}).items():
-        print(f"  maneuver {kind:6s} whole study {v['study_s']:6.2f} s; solver {v['solver']}")
+        print(f"  maneuver {kind:6s} minimum time {v['n_beats']} wingbeats: whole study "
+              f"{v['study_s']:6.1f} s; {v['nlps']} NLPs, {v['iterations']} IPOPT iterations, "
+              f"{v['solver_s']:.1f} s in IPOPT (T* converged: {v['time_problem_converged']})")
     return 0
 
 

@@ -2,7 +2,7 @@
 
     minimise    mayer(x(0), x(T), T) + int_0^T lagrange(x, u, t) dt
     subject to  x' = f(x, u, t)                       (collocation at Radau or Legendre points)
-                g_lo <= path(x, u, t) <= g_hi        (at every collocation point)
+                g_lo <= path(x, u, t) <= g_hi        (at every collocation point, or at some)
                 m_lo <= (1/T) int_0^T mean(x, u, t) dt <= m_hi      (wingbeat means, e.g.)
                 b_lo <= boundary(x(0), x(T), T) <= b_hi
                 x(T)[i] = x(0)[i] for the periodic states i
@@ -104,7 +104,7 @@ class Collocation:
             self.B[j] = np.polyint(p)(1.0)
         self.lagrange = None
         self.mayer = None
-        self.path: list[tuple[str, ca.Function, np.ndarray, np.ndarray]] = []
+        self.path: list[tuple[str, ca.Function, np.ndarray, np.ndarray, list[int]]] = []
         self.mean = None
         self.mean_bounds = (None, None)
         self.boundary: list[tuple[str, ca.Function, np.ndarray, np.ndarray]] = []
@@ -127,11 +127,17 @@ class Collocation:
         self.mayer = M
         self._built = False
 
-    def add_path(self, name: str, g: ca.Function, lo, hi):
-        """lo <= g(x, u, t) <= hi at every collocation point (and interval start)."""
+    def add_path(self, name: str, g: ca.Function, lo, hi, points=None):
+        """lo <= g(x, u, t) <= hi at the collocation points of every interval; points (indices
+        1..degree) restricts it to those points of each interval, e.g. a constraint that only
+        needs checking once per interval, or one split over the points. lo, hi: scalars, (n,)
+        or (N, n) for bounds that differ between intervals."""
         n = g.size1_out(0)
-        self.path.append((name, g, np.broadcast_to(lo, (n,)).astype(float),
-                          np.broadcast_to(hi, (n,)).astype(float)))
+        points = list(range(1, self.d + 1)) if points is None else list(points)
+        if not points or any(j < 1 or j > self.d for j in points):
+            raise ValueError(f"points = {points}; expected indices in 1..{self.d}")
+        lo, hi = (np.broadcast_to(np.asarray(v, float), (self.N, n)) for v in (lo, hi))
+        self.path.append((name, g, lo, hi, points))
         self._built = False
 
     def set_mean(self, h: ca.Function, lo, hi):
@@ -210,9 +216,12 @@ class Collocation:
                     quad_m += self.B[j] * h * Mc[:, k * d + j - 1]
         add("dynamics", ca.horzcat(*defects), 0, 0)
         add("continuity", ca.horzcat(*continuity), 0, 0)
-        for name, fn, lo, hi in self.path:
-            vals = fn.map(N * d)(XC, U_c, t_c)
-            add(name, vals, np.tile(lo, N * d), np.tile(hi, N * d))
+        for name, fn, lo, hi, points in self.path:
+            cols = [k * d + j - 1 for k in range(N) for j in points]
+            vals = fn.map(len(cols))(XC[:, cols], U_c[:, cols], t_c[:, cols])
+            # vals is (n, columns), vectorised column by column: bounds in the same order
+            add(name, vals, np.repeat(lo, len(points), axis=0).ravel(),
+                np.repeat(hi, len(points), axis=0).ravel())
         if self.mean is not None:
             add("means", quad_m / Tsym, *self.mean_bounds)
         if self.periodic:

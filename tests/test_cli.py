@@ -375,3 +375,26 @@ def test_wingbeat_of_an_overweight_vehicle_exits_4(capsys):
     code = main(["wingbeat", "--set", "body.mass_mg=300"])
     out, err = capsys.readouterr()
     assert code == 4 and out == "" and len(err.strip().splitlines()) == 1
+
+
+def test_maneuver_json_reaches_the_target_and_saves(capsys, tmp_path):
+    """A 10 mm hop in 20 wingbeats through the CLI: the averaged optimum ends at the target,
+    inside the torque limit by the 256-phase check, and the playback on the full model is
+    reported; the plot and the JSON are written."""
+    d = run_json(capsys, "maneuver", "--kind", "hop", "--size", "10", "--beats", "20",
+                 "--out", str(tmp_path))
+    m = d["maneuver"]
+    assert m["n_beats"] == 20 and abs(m["x"][-1][1] - 0.010) < 1e-9
+    assert m["verification"]["inside_torque_limit"]
+    assert set(d["playback"]["final_deviation"]) == {"position_m", "attitude_rad",
+                                                     "velocity_m_per_s", "rate_rad_per_s"}
+    assert (tmp_path / "maneuver_hop.png").stat().st_size > 0
+    assert json.loads((tmp_path / "maneuver_hop.json").read_text())["kind"] == "hop"
+
+
+def test_maneuver_that_cannot_be_flown_exits_4_and_bad_size_2(capsys):
+    code, out, err = run(capsys, "maneuver", "--kind", "yaw", "--beats", "1")
+    assert code == 4 and out == "" and len(err.strip().splitlines()) == 1
+    assert "body rates" in err
+    code, out, err = run(capsys, "maneuver", "--kind", "climb", "--size", "inf")
+    assert code == 2 and "--size" in err and len(err.strip().splitlines()) == 1

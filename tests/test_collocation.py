@@ -87,3 +87,21 @@ def test_bad_setup_is_refused():
         Collocation(DOUBLE_INTEGRATOR, 10)
     with pytest.raises(ValueError, match="scheme"):
         Collocation(DOUBLE_INTEGRATOR, 10, scheme="trapezoid", horizon=1.0)
+
+
+def test_path_constraint_at_some_points_with_bounds_per_interval():
+    """x' = u from x(0) = 0 to x(1) = 1 at least int u^2, with x <= 0.1 only at the end of the
+    first of four intervals (points=[d], bounds per interval): the closed-form optimum is
+    u = 0.4 up to t = 1/4, then u = 0.9 / 0.75 = 1.2, the constraint active exactly there and
+    nowhere else."""
+    x, u, t = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("t")
+    oc = Collocation(ca.Function("f", [x, u, t], [u]), 4, degree=2, horizon=1.0)
+    oc.set_lagrange(ca.Function("L", [x, u, t], [u**2]))
+    hi = np.array([[0.1], [np.inf], [np.inf], [np.inf]])
+    oc.add_path("x cap", ca.Function("g", [x, u, t], [x]), -np.inf, hi, points=[2])
+    oc.set_bounds(x0=(0.0, 0.0), xT=(1.0, 1.0))
+    r = oc.solve()
+    np.testing.assert_allclose(r.u.ravel(), [0.4, 1.2, 1.2, 1.2], atol=1e-6)
+    assert r.x[1, 0] == pytest.approx(0.1, abs=1e-7)
+    with pytest.raises(ValueError, match="points"):
+        oc.add_path("bad", ca.Function("g", [x, u, t], [x]), 0, 1, points=[3])

@@ -29,8 +29,8 @@ from ocp.maneuver import (
 from .plots import LEFT, RIGHT, _figure
 
 # starting horizons (wingbeats) of the minimum-time search for the standard sizes: a 90 deg
-# cone turn fits in 40 at minimum effort, the hop and the climb of 33 mm in 20
-N_GUESS = {"yaw": 40, "hop": 20, "climb": 20}
+# cone turn fits in 40 at minimum effort, the hop of 33 mm in 30, the climb of 33 mm in 20
+N_GUESS = {"yaw": 40, "hop": 30, "climb": 20}
 
 
 @dataclass
@@ -112,7 +112,7 @@ def format_maneuver(report: ManeuverReport) -> str:
                          f"one wingbeat less is too short")
         else:
             lines.append(f"  minimum time          the free-horizon problem did not converge "
-                         f"(last feasible T: {mt['time_upper_bound_beats']:.3g} wingbeats); "
+                         f"(upper bound from it: {mt['time_upper_bound_beats']:.3g} wingbeats); "
                          f"{r.n_beats} is the fewest wingbeats with a solution found, one less: "
                          f"{mt['one_wingbeat_less']}")
     lines.append(f"  optimiser             {len(r.solves)} NLP(s), {r.iterations} IPOPT "

@@ -222,7 +222,7 @@ class ManeuverProblem:
     def __init__(self, insect: vs.Insect, u_hover, x_hover, n_phase: int = 16,
                  torque_phases: int = 32, degree: int = 3, max_tilt: float = math.radians(60),
                  max_turn_per_beat: float = 0.2, max_rotation_timing: float = math.radians(20),
-                 n_reference: int = 128, max_corrections: int = 4, correction_tol: float = 3e-3,
+                 n_reference: int = 128, max_corrections: int = 8, correction_tol: float = 3e-3,
                  max_iter: int = 500, first_try_iter: int = 150, log=None):
         """log: called with one line of text after every NLP (progress of long searches)."""
         self.insect = insect
@@ -634,7 +634,7 @@ class ManeuverProblem:
         effort.
 
         1. The minimum-effort maneuver in n_guess wingbeats (a feasible start; quick where it
-           exists).
+           exists), or in 1.5 times as many while it has no solution.
         2. The free-time problem from it: the horizon T (wingbeats) over N = n_guess equal
            control intervals, minimised, within time_iter IPOPT iterations. Converged, T* is
            the minimum time of the averaged model and n = ceil(T*); the time-optimal controls
@@ -643,9 +643,10 @@ class ManeuverProblem:
            if no feasible T came out.
         3. The minimum-effort maneuver in n whole wingbeats with the quadrature and torque
            corrections (n + 1 while that has no solution, a few times).
-        4. Where T* is not a converged minimum: fewer wingbeats, warm-started from the
-           maneuver found, in steps of 20 % of n halved after each failure down to one; n is
-           then the fewest wingbeats for which IPOPT found a solution, and the result says so.
+        4. Where T* is not a converged minimum, before 3: fewer wingbeats with the NLP's own
+           quadrature (quick), each started from the last maneuver found, in steps of 20 % of n
+           halved after each failure down to one; n is then the fewest wingbeats for which
+           IPOPT found a solution, and the result says so.
         A local optimum of a nonconvex problem either way: n is minimal for the solutions IPOPT
         finds, not a global certificate."""
         self._check_hover()
@@ -653,14 +654,20 @@ class ManeuverProblem:
         lowest = max(1, math.ceil(abs(man.dyaw) / self._turn_per_beat() - 1e-9))
         N = max(n_guess, lowest)
         solves = []
-        start = self._initial_guess(man, N)
-        try:
-            _, r = self._solve(man, N, "effort", start, max_iter=self.first_try_iter,
-                               correct=False)
-            solves.append(self._stats(r, N, "effort"))
-            start = (r.x * self.scale, r.u)
-        except OCPError as e:
-            solves.append(getattr(e, "stats", {}))
+        while True:  # n_guess wingbeats, 1.5 times more while that has no solution
+            try:
+                _, r = self._solve(man, N, "effort", self._initial_guess(man, N),
+                                   max_iter=self.first_try_iter, correct=False)
+                solves.append(self._stats(r, N, "effort"))
+                start = (r.x * self.scale, r.u)
+                break
+            except OCPError as e:
+                solves.append(getattr(e, "stats", {}))
+                if N >= n_max:
+                    raise ManeuverError(
+                        f"{self.insect.name}: no {man.describe()} found in up to {n_max} "
+                        f"wingbeats: {_reason(e, self)}", e.result) from e
+                N = min(n_max, math.ceil(1.5 * N))
         T_star, converged = float(N), False
         try:
             _, r = self._solve(man, N, "time", start, max_iter=time_iter,
@@ -675,6 +682,31 @@ class ManeuverProblem:
             else:
                 path = (start[0], start[1], float(N))
         n = max(lowest, math.ceil(T_star - 1e-6))
+        shorter_failed = None
+        if not converged:
+            # shorten with the NLP's own quadrature (quick); the corrected problem decides below
+            if n < N:  # the time problem's last feasible T: check ceil(T) first
+                try:
+                    _, r = self._solve(man, n, "effort", self._resample(*path, n),
+                                       max_iter=self.first_try_iter, correct=False)
+                    solves.append(self._stats(r, n, "effort"))
+                    path = (r.x * self.scale, r.u, float(n))
+                except OCPError as e:
+                    solves.append(getattr(e, "stats", {}))
+                    n, path = N, (start[0], start[1], float(N))
+            step, failed = max(1, round(0.2 * n)), lowest - 1  # failed: the most that had none
+            while n - 1 > failed:
+                m = max(failed + 1, n - step)
+                try:
+                    _, r = self._solve(man, m, "effort", self._resample(*path, m),
+                                       max_iter=self.first_try_iter, correct=False)
+                    solves.append(self._stats(r, m, "effort"))
+                    path, n = (r.x * self.scale, r.u, float(m)), m
+                except OCPError as e:
+                    solves.append(getattr(e, "stats", {}))
+                    failed, step = m, max(1, step // 2)
+                    if m == n - 1:
+                        shorter_failed = {"n_beats": m, **getattr(e, "stats", {})}
         first_n = n
         while True:
             try:
@@ -684,19 +716,6 @@ class ManeuverProblem:
                 if n >= min(n_max, first_n + 3):
                     raise
                 n += 1
-        shorter_failed = None
-        step, failed = max(1, round(0.2 * n)), lowest - 1  # failed: the most that had none
-        while not converged and n - 1 > failed:
-            m = max(failed + 1, n - step)
-            try:
-                _, r = self._solve(man, m, "effort", self._resample(best.x, best.z, n, m),
-                                   max_iter=self.first_try_iter)
-                best, n = self._result(man, m, r, "effort", [self._stats(r, m, "effort")]), m
-            except OCPError as e:
-                solves.append(getattr(e, "stats", {}))
-                failed, step = m, max(1, step // 2)
-                if m == n - 1:
-                    shorter_failed = {"n_beats": m, **getattr(e, "stats", {})}
         if verify:
             self.verify(best)
         best.solves = solves + best.solves

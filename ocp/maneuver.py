@@ -464,7 +464,10 @@ class ManeuverProblem:
           (trajectory_torque_ratio) exceeds the limit, lower that wingbeat's bound on the
           samples by the excess. The samples miss the peak by the harmonics of the input
           waveform and by the body motion within the wingbeat; both are small and smooth, so
-          one or two rounds settle it."""
+          one or two rounds settle it.
+        After max_corrections rounds a peak input still over the limit is a failure (OCPError);
+        a quadrature change still above correction_tol is accepted, and the verification's
+        re-simulation on the reference model says what it leaves."""
         x, z = start if start is not None else self._initial_guess(man, n)
         xs = x / self.scale
         if problem == "peak torque":
@@ -506,9 +509,21 @@ class ManeuverProblem:
             excess = np.maximum(dense / TORQUE_TARGET, 1.0)
             history.append({"quadrature_change": change,
                             "peak_torque_ratio": float(dense.max())})
-            if (change < self.correction_tol and excess.max() <= 1.0) \
-                    or rounds >= self.max_corrections:
-                break
+            inside = dense.max() <= 1.0  # the correction aims at TORQUE_TARGET, for margin
+            if inside and (change < self.correction_tol and excess.max() <= 1.0
+                           or rounds >= self.max_corrections):
+                break  # an unsettled quadrature shows in the verification's re-simulation
+            if rounds >= self.max_corrections:
+                err = OCPError(
+                    f"the torque correction did not bring the peak input inside the limit in "
+                    f"{rounds} rounds (peak input {dense.max():.4f} of the limit; last "
+                    f"quadrature change {change:.3g})", r)
+                err.stats = {"n_beats": n, "problem": problem, **r.stats,
+                             "corrections": rounds, "correction_history": history}
+                if self.log:
+                    self.log(f"{man.describe()}, {n} intervals, {problem}: {err} "
+                             f"({total['wall_s']:.1f} s)")
+                raise err
             bias, rounds = new, rounds + 1
             sample_bound = sample_bound / excess
         r.stats.update(total, corrections=rounds,
@@ -705,17 +720,22 @@ class ManeuverProblem:
                 except OCPError as e:
                     solves.append(getattr(e, "stats", {}))
                     failed, step = m, max(1, step // 2)
-                    if m == n - 1:
-                        shorter_failed = {"n_beats": m, **getattr(e, "stats", {})}
+            shorter_failed = n - 1 == failed
         first_n = n
-        while True:
+        while True:  # the corrected problem, one wingbeat more while it has no solution
             try:
-                best = self.solve(man, n, start=self._resample(*path, n), verify=False)
+                _, r = self._solve(man, n, "effort", self._resample(*path, n))
+                best = self._result(man, n, r, "effort", [self._stats(r, n, "effort")])
                 break
-            except ManeuverError:
+            except OCPError as e:
+                solves.append(getattr(e, "stats", {}))
                 if n >= min(n_max, first_n + 3):
-                    raise
+                    raise ManeuverError(
+                        f"{self.insect.name}: no {man.describe()} found in {first_n} to {n} "
+                        f"wingbeats with the {self.n_reference}-phase correction: "
+                        f"{_reason(e, self)}", e.result) from e
                 n += 1
+                shorter_failed = True
         if verify:
             self.verify(best)
         best.solves = solves + best.solves
@@ -894,7 +914,7 @@ class Playback:
 def _reason(e: OCPError, problem: ManeuverProblem) -> str:
     """The violated constraint group of a failed solve, in words."""
     res = e.result
-    if res is None:
+    if res is None or res.residuals["max_violation"] < 1e-6:  # not a constraint: say what
         return str(e)
     viol = {k: v for k, v in res.residuals["violations"].items()}
     worst = max(viol, key=viol.get)

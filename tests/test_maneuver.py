@@ -105,10 +105,11 @@ def test_hop_reaches_the_target_inside_the_limits(problem, hop, blowfly, trim):
 def test_hop_survives_resimulation_with_finer_quadrature(hop, blowfly):
     """The per-wingbeat inputs re-simulated by the RK4 Simulator on the averaged model with
     128 quadrature phases end within 1 % of the hop distance and 0.3 deg of the optimum
-    (measured: 0.05 mm, 0.05 deg). The NLP evaluates 16 phases and corrects them towards 128 at
-    its own solution; without that correction the 16-phase optimum ends 3 mm and 2 deg off
-    (the quadrature of a moving body converges slowly, see ocp/maneuver.py)."""
+    (see the printout). The NLP evaluates 16 phases and corrects them towards 128 at its own
+    solution (the quadrature of a moving body converges slowly, see ocp/maneuver.py)."""
     v = hop.verification
+    print(f"\nhop re-simulated: end off by {v['resim_final_position_error_m'] * 1e3:.3g} mm, "
+          f"{math.degrees(v['resim_final_attitude_error_rad']):.3g} deg")
     assert "128 phases" in v["resimulation"]
     assert hop.solves[-1]["corrections"] >= 1
     assert v["resim_final_position_error_m"] < 0.01 * 3 * blowfly.wing.length

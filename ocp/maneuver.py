@@ -34,7 +34,9 @@ Minimum time: the horizon T (wingbeats) is a decision variable over N equal cont
 (Collocation(horizon_bounds=...)) and minimised; T* is the minimum time of the averaged model.
 The kinematics can change only at wingbeat boundaries, so the maneuver is then flown in
 n = ceil(T*) whole wingbeats at minimum effort (integral of |z - z_hover|^2), with the
-quadrature and torque corrections; if that has no solution, n + 1 (a few times). T* is a local
+quadrature and torque corrections; if that has no solution, n + 1, n + 3, n + 7, n + 15. Where
+the free-horizon problem does not converge (hop, turn), a shortening search in whole wingbeats
+with the NLP's own quadrature stands in for it (ManeuverProblem.minimum_time). T* is a local
 optimum of a nonconvex problem: n is minimal for the solutions IPOPT finds, not a global
 certificate.
 
@@ -657,7 +659,7 @@ class ManeuverProblem:
            in the budget, and then its last feasible T is only an upper bound, as is n_guess
            if no feasible T came out.
         3. The minimum-effort maneuver in n whole wingbeats with the quadrature and torque
-           corrections (n + 1 while that has no solution, a few times).
+           corrections (n + 1, n + 3, n + 7, n + 15 while that has no solution).
         4. Where T* is not a converged minimum, before 3: fewer wingbeats with the NLP's own
            quadrature (quick), each started from the last maneuver found, in steps of 20 % of n
            halved after each failure down to one; n is then the fewest wingbeats for which
@@ -721,20 +723,21 @@ class ManeuverProblem:
                     solves.append(getattr(e, "stats", {}))
                     failed, step = m, max(1, step // 2)
             shorter_failed = n - 1 == failed
-        first_n = n
-        while True:  # the corrected problem, one wingbeat more while it has no solution
+        # the corrected problem; 1, 3, 7, 15 wingbeats more while it has no solution (at the
+        # edge the 128-phase model can need several more than the NLP's own quadrature)
+        first_n, tries = n, [n + k for k in (0, 1, 3, 7, 15) if n + k <= n_max]
+        for i, n in enumerate(tries):
             try:
                 _, r = self._solve(man, n, "effort", self._resample(*path, n))
                 best = self._result(man, n, r, "effort", [self._stats(r, n, "effort")])
                 break
             except OCPError as e:
                 solves.append(getattr(e, "stats", {}))
-                if n >= min(n_max, first_n + 3):
+                if i == len(tries) - 1:
                     raise ManeuverError(
                         f"{self.insect.name}: no {man.describe()} found in {first_n} to {n} "
                         f"wingbeats with the {self.n_reference}-phase correction: "
                         f"{_reason(e, self)}", e.result) from e
-                n += 1
                 shorter_failed = True
         if verify:
             self.verify(best)

@@ -78,10 +78,15 @@ def maneuver_figures(ins, kinds=("climb", "hop", "yaw")) -> dict:
     """Each standard maneuver in minimum time (the whole study: trim, NLPs, verification,
     playback), with the optimiser's share: NLPs, IPOPT iterations and their wall time."""
     from analysis.maneuver_report import run_maneuver_study
+    from ocp.collocation import OCPError
 
     out = {}
     for kind in kinds:
-        t, rep = timed(lambda kind=kind: run_maneuver_study(ins, kind))
+        try:
+            t, rep = timed(lambda kind=kind: run_maneuver_study(ins, kind))
+        except OCPError as e:  # a maneuver without a solution is a figure too
+            out[kind] = {"error": " ".join(str(e).split())}
+            continue
         r = rep.result
         out[kind] = {"study_s": t, "n_beats": r.n_beats, "nlps": len(r.solves),
                      "iterations": r.iterations, "solver_s": r.solve_time,
@@ -120,6 +125,9 @@ def main(argv=None) -> int:
         print(f"  aim {name} <= {v['aim']} s: reached {v['reached']:.3f} s "
               f"({'met' if v['met'] else 'NOT met'})")
     for kind, v in r.get("maneuvers", {}).items():
+        if "error" in v:
+            print(f"  maneuver {kind:6s} no solution: {v['error']}")
+            continue
         print(f"  maneuver {kind:6s} minimum time {v['n_beats']} wingbeats: whole study "
               f"{v['study_s']:6.1f} s; {v['nlps']} NLPs, {v['iterations']} IPOPT iterations, "
               f"{v['solver_s']:.1f} s in IPOPT (T* converged: {v['time_problem_converged']})")

@@ -719,8 +719,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "minimum effort in --beats wingbeats. The optimum is re-simulated, and its "
                     "per-wingbeat kinematics are played open loop on the full flapping model; "
                     "the report says how far that ends from the averaged prediction. "
-                    "In minimum time a climb takes ~1 min, a hop or a 90 deg turn ~6 min "
-                    "(2-core machine); --beats is quicker. --out DIR writes "
+                    "In minimum time a climb takes ~1 min, a hop ~6 min and a 90 deg turn "
+                    "6-15 min (2-core machine); --beats is quicker. --out DIR writes "
                     "maneuver_KIND.png and .json. Exit code 4 when the maneuver cannot be "
                     "flown (the message names the constraint).")
     p.add_argument("--kind", required=True, choices=["yaw", "hop", "climb"],

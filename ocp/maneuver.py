@@ -401,10 +401,11 @@ class ManeuverProblem:
                 g = ca.Function("torque_elastic", [xs, z, t], [tq(xs[:12], z, t) / xs[12]])
                 oc.add_path("actuator torque limit (elastic)", g, -1.0, 1.0, points=[j])
             else:
-                g = ca.Function("torque", [xs, z, t], [tq(xs[:12], z, t)])
                 b = np.full(n, self.bound) if sample_bound is None else sample_bound
-                oc.add_path("actuator torque limit", g, -b[:, None], b[:, None], points=[j])
-        mech = ca.Function("stroke", [xs, z, t], [self.mech(xs[:12], z, t)])
+                oc.add_path("actuator torque limit", tq, -b[:, None], b[:, None], points=[j])
+        # the 13-state elastic problem needs the 12-state functions wrapped
+        mech = (ca.Function("stroke", [xs, z, t], [self.mech(xs[:12], z, t)]) if elastic
+                else self.mech)
         oc.add_path("stroke mechanical limit", mech, -np.inf, self.stroke_max, points=[d])
         D = np.r_[self.scale, 1.0] if elastic else self.scale
         x0 = np.r_[self.x_hover, 0.0][:nx] / D

@@ -23,11 +23,6 @@ DEG = math.pi / 180
 
 
 @pytest.fixture(scope="module")
-def blowfly():
-    return vs.Insect.preset("blowfly_mfi")
-
-
-@pytest.fixture(scope="module")
 def mats(blowfly):
     return act.thorax_matrices(blowfly)
 

@@ -51,11 +51,6 @@ def dickinson_fits(alpha):
             1.92 - 1.55 * np.cos(np.radians(2.04 * a - 9.82)))
 
 
-@pytest.fixture(scope="module")
-def blowfly():
-    return vs.Insect.preset("blowfly_mfi")
-
-
 def _wing_vector(ins):
     w = ins.wing
     return [w.length, w.area, w.chord_max, w.r2, w.c_hat, w.x0]

@@ -28,23 +28,8 @@ from vifs_sym.integrators import Simulator, explicit_rk_step
 
 
 @pytest.fixture(scope="module")
-def blowfly():
-    return vs.Insect.preset("blowfly_mfi")
-
-
-@pytest.fixture(scope="module")
-def trim(blowfly):
-    return hover_trim(blowfly)
-
-
-@pytest.fixture(scope="module")
 def lin(blowfly, trim):
     return linearize(blowfly, trim)
-
-
-@pytest.fixture(scope="module")
-def orbit(blowfly, trim):
-    return periodic_orbit(blowfly, trim)
 
 
 @pytest.mark.parametrize("moving", [False, True])

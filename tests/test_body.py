@@ -59,11 +59,6 @@ def ry(a: float) -> np.ndarray:
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
-@pytest.fixture(scope="module")
-def blowfly():
-    return vs.Insect.preset("blowfly_mfi")
-
-
 # ----------------------------------------------------------------------------------------------
 # Free fall with linear damping
 

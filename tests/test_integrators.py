@@ -22,11 +22,6 @@ U_ACT = np.array([8e-6, 2e-6, 8e-6, 2e-6])  # a constant actuator input inside t
 
 
 @pytest.fixture(scope="module")
-def blowfly():
-    return vs.Insect.preset("blowfly_mfi")
-
-
-@pytest.fixture(scope="module")
 def models(blowfly):
     return {"prescribed": vs.FlightModel(blowfly, drive="prescribed"),
             "actuator": vs.FlightModel(blowfly, drive="actuator")}

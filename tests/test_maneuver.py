@@ -19,23 +19,7 @@ import numpy as np
 import pytest
 
 import vifs_sym as vs
-from analysis.trim import hover_trim, periodic_orbit
 from ocp.maneuver import TORQUES, Maneuver, ManeuverError, ManeuverProblem
-
-
-@pytest.fixture(scope="module")
-def blowfly():
-    return vs.Insect.preset("blowfly_mfi")
-
-
-@pytest.fixture(scope="module")
-def trim(blowfly):
-    return hover_trim(blowfly)
-
-
-@pytest.fixture(scope="module")
-def orbit(blowfly, trim):
-    return periodic_orbit(blowfly, trim)
 
 
 @pytest.fixture(scope="module")

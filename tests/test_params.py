@@ -45,11 +45,6 @@ def _load_error(tmp_path, text: str, loader=vs.Insect.from_toml) -> str:
     return str(e.value)
 
 
-@pytest.fixture(scope="module")
-def blowfly():
-    return vs.Insect.preset("blowfly_mfi")
-
-
 def test_blowfly_preset_in_si(blowfly):
     """The reference's MFI (Fig. 1, Sec. VI): 100 mg, 11 mm, 150 Hz, 10 uN m, Q = 3, in SI."""
     assert blowfly.body.mass == pytest.approx(1e-4, rel=1e-12)

@@ -36,11 +36,6 @@ PERIODIC_TOL = 1e-2  # rad (rates / 2 pi f)
 
 
 @pytest.fixture(scope="module")
-def blowfly():
-    return vs.Insect.preset("blowfly_mfi")
-
-
-@pytest.fixture(scope="module")
 def report(blowfly):
     return run_wingbeat_study(blowfly, "positive_power", 40)
 

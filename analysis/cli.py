@@ -393,7 +393,7 @@ def format_stability(rep) -> str:
 
 
 def cmd_trim(args) -> int:
-    from .trim import TrimError, hover_trim, periodic_orbit
+    from ocp.trim import TrimError, hover_trim, periodic_orbit
 
     ins = load_insect(args.species, args.set)
     try:
@@ -411,9 +411,10 @@ def cmd_trim(args) -> int:
 
 
 def cmd_stability(args) -> int:
+    from ocp.trim import TrimError
+
     from .frequency import actuator_bode, vehicle_bode
     from .stability import hover_stability, state_scales
-    from .trim import TrimError
 
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
@@ -504,9 +505,9 @@ def cmd_wingbeat(args) -> int:
 
 def cmd_maneuver(args) -> int:
     from ocp.collocation import OCPError
+    from ocp.trim import TrimError
 
     from .maneuver_report import format_maneuver, maneuver_figure, run_maneuver_study
-    from .trim import TrimError
 
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)

@@ -1,11 +1,12 @@
 """Frequency responses: the thorax actuator, and the hovering vehicle from kinematic inputs to
 attitude.
 
-The vehicle responses come from the linearised averaged model (analysis.linearize). Its eight
+The vehicle responses come from the linearised averaged model (ocp.linearize). Its eight
 inputs are per-wing parameters; a control engineer thinks in mirror-symmetric and antisymmetric
-combinations, so `CONTROL_AXES` mixes them: collective and differential stroke amplitude,
-collective and differential stroke offset, differential angle of attack and differential rotation
-timing (differential = left + delta/2, right - delta/2). The averaged model is valid well below
+combinations, so they are mixed into the control axes of vifs_sym.controls (CONTROL_AXES):
+collective and differential stroke amplitude, collective and differential stroke offset,
+differential angle of attack and differential rotation timing (differential = left + delta/2,
+right - delta/2). The averaged model is valid well below
 the wingbeat frequency; responses are given up to a quarter of it.
 """
 
@@ -13,36 +14,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
 import vifs_sym as vs
+from ocp.linearize import Linearization
 from vifs_sym import actuator as act
-
-from .linearize import INPUTS, Linearization
+from vifs_sym.controls import CONTROL_AXES, mixer
 
 ATTITUDE = ["roll", "pitch", "yaw"]
-CONTROL_AXES = {
-    "collective_amplitude": {"amplitude_left": 1.0, "amplitude_right": 1.0},
-    "differential_amplitude": {"amplitude_left": 0.5, "amplitude_right": -0.5},
-    "collective_offset": {"offset_left": 1.0, "offset_right": 1.0},
-    "differential_offset": {"offset_left": 0.5, "offset_right": -0.5},
-    "differential_aoa": {"aoa_mid_left": 0.5, "aoa_mid_right": -0.5},
-    "differential_rotation_phase": {"rotation_phase_left": 0.5, "rotation_phase_right": -0.5},
-}
 
 
-def mixer() -> np.ndarray:
-    """(8 per-wing inputs) x (control axes) matrix: u = M v."""
-    M = np.zeros((len(INPUTS), len(CONTROL_AXES)))
-    for j, combo in enumerate(CONTROL_AXES.values()):
-        for name, w in combo.items():
-            M[INPUTS.index(name), j] = w
-    return M
-
-
-def attitude_model(lin: Linearization) -> control.StateSpace:
-    """The linearised hover from the control axes (rad) to roll, pitch, yaw (rad)."""
+def attitude_model(lin: Linearization):
+    """The linearised hover from the control axes (rad) to roll, pitch, yaw (rad), as a
+    python-control StateSpace."""
+    import control  # ~1.7 s to import: only where it is used
     C = np.zeros((3, len(lin.states)))
     for i, n in enumerate(ATTITUDE):
         C[i, lin.states.index(n)] = 1.0

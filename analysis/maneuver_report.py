@@ -1,7 +1,7 @@
 """The maneuver study for people: hover trim, optimal maneuver, open-loop playback, text, figure.
 
-`run_maneuver_study(insect, kind, ...)` computes the hover trim (analysis.trim.hover_trim) and the
-full model's periodic hover orbit (analysis.trim.periodic_orbit), solves the maneuver on the
+`run_maneuver_study(insect, kind, ...)` computes the hover trim (ocp.trim.hover_trim) and the
+full model's periodic hover orbit (ocp.trim.periodic_orbit), solves the maneuver on the
 averaged model (ocp.maneuver: minimum time unless n_beats is given), verifies it outside the
 optimiser, and plays its per-wingbeat kinematics open loop on the full flapping model from the
 orbit's state at phase 0, with the orbit's own hover kinematics as the baseline.
@@ -56,8 +56,8 @@ def run_maneuver_study(insect: vs.Insect | str, kind: str, size: float | None = 
     """kind: yaw | hop | climb (ocp.maneuver.Maneuver.standard; size in rad or m overrides the
     default 90 deg or three wing lengths). n_beats None: minimum time. problem_options go to
     ocp.maneuver.ManeuverProblem (n_phase, torque_phases, max_tilt, max_turn_per_beat, ...).
-    Raises analysis.trim.TrimError (no hover) or ocp.maneuver.ManeuverError (no maneuver)."""
-    from .trim import hover_trim, periodic_orbit
+    Raises ocp.trim.TrimError (no hover) or ocp.maneuver.ManeuverError (no maneuver)."""
+    from ocp.trim import hover_trim, periodic_orbit
 
     ins = vs.Insect.preset(insect) if isinstance(insect, str) else insect
     tr = hover_trim(ins)

@@ -14,13 +14,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
 import vifs_sym as vs
-
-from .linearize import LATERAL, LONGITUDINAL, Linearization
-from .trim import PeriodicOrbit, one_beat_map
+from ocp.linearize import LATERAL, LONGITUDINAL, Linearization, linearize_beat_map
+from ocp.trim import PeriodicOrbit
 
 
 @dataclass
@@ -96,11 +94,8 @@ class FloquetResult:
 
 
 def monodromy(insect: vs.Insect, orbit: PeriodicOrbit) -> np.ndarray:
-    model = vs.FlightModel(insect, drive="prescribed")
-    flow = one_beat_map(model, orbit.steps_per_beat)
-    x, u, p = flow.sx_in()
-    J = ca.Function("M", [x, u, p], [ca.jacobian(flow(x, u, p), x)])
-    return J(orbit.x0, orbit.u, model.p0).full()
+    """The Jacobian of the one-wingbeat map in the state at the periodic orbit."""
+    return linearize_beat_map(insect, orbit).Phi
 
 
 def floquet(insect: vs.Insect, orbit: PeriodicOrbit, lin: Linearization) -> FloquetResult:
@@ -180,8 +175,8 @@ class StabilityReport:
 
 def hover_stability(insect: vs.Insect, n_phase: int = 48, steps_per_beat: int = 40
                     ) -> StabilityReport:
-    from .linearize import linearize
-    from .trim import hover_trim, periodic_orbit
+    from ocp.linearize import linearize
+    from ocp.trim import hover_trim, periodic_orbit
 
     trim = hover_trim(insect, n_phase=n_phase)
     lin = linearize(insect, trim, n_phase=n_phase)

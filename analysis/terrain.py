@@ -138,10 +138,7 @@ def guided_body_function(sensor: OpticFlow, environment: Environment,
     a_b = ca.vertcat(zero, zero, w_dot)
     x_body = ca.vertcat(pos, ca.SX.zeros(3), v_b, ca.SX.zeros(3))
     xdot_body = ca.vertcat(V, zero, w, ca.SX.zeros(3), a_b, ca.SX.zeros(3))
-    ctx = SensorContext(t=t, x_body=x_body, xdot_body=xdot_body, R=R, position=pos, v_b=v_b,
-                        w_b=ca.SX.zeros(3), a_b=a_b, w_dot=ca.SX.zeros(3),
-                        frequency=P["frequency"], params=P, environment=environment,
-                        x_sensor=X[3:], insect=insect)
+    ctx = SensorContext.of_body(t, x_body, xdot_body, P, environment, X[3:], insect, R=R)
     xs_dot, ys = sensor.equations(ctx)
     return ca.Function("guided_body", [X, u, p, t], [ca.vertcat(V, w, w_dot, xs_dot), ys],
                        ["X", "u", "p", "t"], ["Xdot", "y"])

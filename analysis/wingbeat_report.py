@@ -1,7 +1,7 @@
 """The optimal hovering wingbeat study for people: a text report and a figure.
 
 `run_wingbeat_study(insect, objective, n_intervals, ...)` runs ocp.wingbeat.run_wingbeat_study
-with the preset's hover trim (analysis.trim.hover_trim: the kinematics closest to the nominal
+with the preset's hover trim (ocp.trim.hover_trim: the kinematics closest to the nominal
 that balance the vehicle) as a third wingbeat, measured by the same simulations; `format_wingbeat`
 turns the WingbeatReport into text, `wingbeat_figure` draws the free optimum beside the best
 kinematics-family trim over one wingbeat (Agg canvas, like analysis.plots). Every number shown
@@ -35,7 +35,7 @@ def run_wingbeat_study(insect: vs.Insect, objective: str = "positive_power",
     not fatal, when the vehicle has no trim: the free problem then says why)."""
     reference = None
     if with_trim:
-        from .trim import TrimError, hover_trim
+        from ocp.trim import TrimError, hover_trim
 
         try:
             tr = hover_trim(insect)

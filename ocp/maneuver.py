@@ -5,7 +5,7 @@ The model: the averaged body dynamics x' = F(x, z) of FlightModel(insect, drive=
 inputs z are the 8 control parameters of the hover trim (per wing: stroke amplitude, stroke
 offset, mid-stroke angle of attack, rotation timing); the stroke and rotation shapes stay at the
 hover trim's values. The hover trim (u_hover, x_hover) comes in as arguments (ocp never imports
-analysis): analysis.trim.hover_trim computes it.
+analysis): ocp.trim.hover_trim computes it.
 
 The transcription is ocp.collocation.Collocation with one interval per wingbeat (Radau, degree 3),
 so the controls are constant over each wingbeat, as the wing kinematics would be. The problem is
@@ -64,11 +64,10 @@ import casadi as ca
 import numpy as np
 
 import vifs_sym as vs
-from vifs_sym.averaging import wingbeat_mean_function
+from vifs_sym.averaging import AveragedModel, wingbeat_mean_function
 from vifs_sym.body import BODY_STATE
 from vifs_sym.integrators import Simulator
 from vifs_sym.kinematics import kinematics_layout
-from vifs_sym.layout import Layout
 
 from .collocation import Collocation, OCPError
 
@@ -201,21 +200,6 @@ class ManeuverResult:
             "solve_time_s": self.solve_time, "iterations": self.iterations,
             "verification": self.verification, "minimum_time": self.minimum_time,
         }
-
-
-class _AveragedBody:
-    """The averaged dynamics dressed as a FlightModel for the Simulator (states only)."""
-
-    def __init__(self, model: vs.FlightModel, n_phase: int):
-        from vifs_sym.averaging import averaged_dynamics_function
-
-        self.dynamics = averaged_dynamics_function(model, n_phase)
-        self.drive = f"averaged{n_phase}"
-        self.nx, self.nu = 12, model.nu
-        self.param, self.p0, self.u0 = model.param, model.p0, model.u0
-        self.x0 = np.zeros(12)
-        self.state = Layout(BODY_STATE)
-        self.output = Layout([])
 
 
 class ManeuverProblem:
@@ -781,7 +765,7 @@ class ManeuverProblem:
         at 96 phases, far more than the run."""
         n_phase = self.n_reference if n_phase is None else n_phase
         if self._resim is None or self._resim[0] != n_phase:
-            self._resim = n_phase, Simulator(_AveragedBody(self.model, n_phase), steps_per_beat,
+            self._resim = n_phase, Simulator(AveragedModel(self.insect, n_phase), steps_per_beat,
                                              compiled=compiled, outputs=False)
         sim = self._resim[1]
         run = sim.run(res.n_beats, x0=res.x[0], u=res.u)
@@ -831,7 +815,7 @@ class ManeuverProblem:
                  compiled: bool = True) -> Playback:
         """The per-wingbeat kinematics played open loop on the full flapping model (compiled
         Simulator), from x0 (default the averaged hover state; better the periodic hover orbit's
-        state at phase 0, analysis.trim.periodic_orbit). u_hover_full: the full model's own hover
+        state at phase 0, ocp.trim.periodic_orbit). u_hover_full: the full model's own hover
         kinematics (the periodic orbit's); the playback then adds u_hover_full - u_hover to every
         wingbeat, so that a maneuver that only hovers replays the periodic orbit exactly."""
         if steps_per_beat not in self._playback:

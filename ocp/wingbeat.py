@@ -938,7 +938,7 @@ def refinement_study(sol: WingbeatSolution, n_beats: int = 2, steps_per_interval
 @dataclass
 class WingbeatReport:
     """The study of one vehicle and objective: the free optimum, the best kinematics-family
-    trim, optionally a reference trim (e.g. analysis.trim.hover_trim) measured the same way,
+    trim, optionally a reference trim (e.g. ocp.trim.hover_trim) measured the same way,
     the refinement, and the solve times."""
 
     insect: str
@@ -992,7 +992,7 @@ def run_wingbeat_study(insect: vs.Insect, objective: str = "positive_power",
     by simulation; with refine, the free optimum again at 2 n_intervals; with measure_warm, a
     warm-started re-solve of the free problem for a 1 % heavier vehicle (for its timing).
     reference: (name, kinematics u, body state) of a trim to measure beside them (ocp does not
-    compute trims; analysis.trim.hover_trim does)."""
+    compute trims; ocp.trim.hover_trim does)."""
     _check_objective(objective)
     timings = {}
     t0 = time.perf_counter()

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 import vifs_sym as vs
-from analysis.trim import hover_trim, periodic_orbit
+from ocp.trim import hover_trim, periodic_orbit
 
 
 @pytest.fixture(scope="session")

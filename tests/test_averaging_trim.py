@@ -15,12 +15,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import vifs_sym as vs
-from analysis.linearize import LATERAL, LONGITUDINAL, averaged_dynamics, linearize
 from analysis.stability import floquet, modes
-from analysis.trim import TrimError, hover_trim, periodic_orbit
+from ocp.linearize import LATERAL, LONGITUDINAL, averaged_model, linearize
+from ocp.trim import TrimError, hover_trim, periodic_orbit
 from vifs_sym.averaging import (
+    AveragedModel,
     actuator_mean_function,
-    averaged_dynamics_function,
     torque_waveform,
     wingbeat_mean_function,
 )
@@ -88,9 +88,9 @@ def test_periodic_orbit_closes(orbit):
 def test_jacobians_match_central_differences(blowfly, trim, lin):
     """A and B from CasADi's exact derivatives against central finite differences of the
     averaged dynamics."""
-    F, _ = averaged_dynamics(blowfly, trim)
+    avg = averaged_model(blowfly, trim)
     z0 = np.array([trim.kinematics[n] for n in lin.inputs])
-    f = lambda x, z: F(x, z).full().ravel()  # noqa: E731
+    f = lambda x, z: avg.dynamics(x, z, avg.p0, 0).full().ravel()  # noqa: E731
     for M, n, arg in ((lin.A, 12, "x"), (lin.B, 8, "z")):
         fd = np.zeros_like(M)
         for j in range(n):
@@ -169,8 +169,7 @@ def test_averaged_and_full_model_agree_from_a_perturbed_hover(blowfly, trim, orb
     d[4] = np.radians(0.5)
     full = Simulator(m, S, outputs=False).run(n_beats, x0=orbit.x0 + d, u=orbit.u)
     dev_full = full.x[::S] - orbit.x0  # at wingbeat boundaries
-    avg = averaged_dynamics_function(m)
-    step = explicit_rk_step(avg, "rk4")
+    step = explicit_rk_step(AveragedModel(blowfly).dynamics, "rk4")
     T = 1 / blowfly.kinematics.frequency
     x = trim.x + d
     dev_avg = [x - trim.x]

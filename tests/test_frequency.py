@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 import vifs_sym as vs
-from analysis.frequency import CONTROL_AXES, actuator_bode, mixer, vehicle_bode
-from analysis.linearize import BODY, INPUTS, linearize
-from analysis.trim import hover_trim
+from analysis.frequency import actuator_bode, vehicle_bode
+from ocp.linearize import COUPLED_STATES, INPUTS, linearize
+from ocp.trim import hover_trim
+from vifs_sym.controls import CONTROL_AXES, mixer
 
 
 @pytest.fixture(scope="module")
@@ -41,9 +42,9 @@ def test_mixer_combines_the_wings(setup):
 def test_named_state_space_models(setup):
     """python-control StateSpace of the body subsystem with names, and its poles = eig(A)."""
     _, lin = setup
-    sys = lin.ss(BODY)
-    assert list(sys.state_labels) == BODY and list(sys.input_labels) == INPUTS
-    idx = [lin.states.index(n) for n in BODY]
+    sys = lin.ss(COUPLED_STATES)
+    assert list(sys.state_labels) == COUPLED_STATES and list(sys.input_labels) == INPUTS
+    idx = [lin.states.index(n) for n in COUPLED_STATES]
     assert np.allclose(np.sort_complex(sys.poles()),
                        np.sort_complex(np.linalg.eigvals(lin.A[np.ix_(idx, idx)])))
 

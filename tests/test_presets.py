@@ -22,7 +22,7 @@ import pytest
 
 import vifs_sym as vs
 from analysis.cli import main
-from analysis.trim import hover_trim
+from ocp.trim import hover_trim
 from vifs_sym.averaging import phase_samples
 from vifs_sym.frames import euler_to_rotation
 from vifs_sym.params import ParameterError

@@ -4,12 +4,17 @@ With the body state held fixed over one wingbeat, every output of the model is a
 function of time, and its mean is a quadrature over n equally spaced phases. For a periodic
 integrand this rectangle rule is spectrally accurate: the error falls like the Fourier
 coefficients of order n of the integrand.
+
+`AveragedModel` is the averaged model as an object (the one definition of it): trim,
+linearisation, maneuvers and the Simulator all take it.
 """
 
 from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+
+from .body import BODY
 
 
 def phase_sample_function(model, n_phase: int = 64) -> ca.Function:
@@ -38,18 +43,73 @@ def wingbeat_mean_function(model, n_phase: int = 64) -> ca.Function:
     x, u, p = samples.sx_in()
     Y, XDOT = samples(x, u, p)
     return ca.Function(f"wingbeat_mean_{n_phase}", [x, u, p],
-                       [ca.sum2(Y) / n_phase, ca.sum2(XDOT) / n_phase],
+                       [phase_mean(Y), phase_mean(XDOT)],
                        ["x", "u", "p"], ["y_mean", "xdot_mean"])
 
 
-def averaged_dynamics_function(model, n_phase: int = 48) -> ca.Function:
-    """The averaged body dynamics with the signature of model.dynamics, (x, u, p, t) -> xdot
-    (t unused), so the integrators of vifs_sym.integrators run it unchanged."""
-    mean = wingbeat_mean_function(model, n_phase)
-    x, u, p = mean.sx_in()
-    t = ca.SX.sym("t")
-    return ca.Function(f"averaged_dynamics_{n_phase}", [x, u, p, t], [mean(x, u, p)[1]],
-                       ["x", "u", "p", "t"], ["xdot"])
+def phase_mean(samples):
+    """The wingbeat mean of samples at equally spaced phases (columns): the rectangle rule."""
+    return ca.sum2(samples) / samples.size2()
+
+
+class AveragedModel:
+    """The wingbeat-averaged body dynamics as a model object with the interface of FlightModel
+    where a time-invariant model makes sense: named layouts `state` (the 12 body states),
+    `input`, `param` and `output` (the wingbeat means of the full model's outputs), nominal
+    `x0`, `u0`, `p0`, and Functions `dynamics(x, u, p, t) -> xdot` (t unused), `y_function`
+    and `function`. Simulator, linearisation and collocation take it as they take the full
+    model.
+
+    controls: None, the input is the 12 kinematic parameters; a vifs_sym.controls.ControlMap,
+    the input is its 8 control parameters (the shapes held at its base wingbeat), u0 its base.
+    n_phase: phases of the quadrature (spectrally accurate at hover, algebraic once the body
+    moves; see the module docstring)."""
+
+    def __init__(self, insect, n_phase: int = 48, controls=None):
+        from .controls import control_layout
+        from .kinematics import kinematics_layout
+        from .model import FlightModel
+
+        self.full = FlightModel(insect, drive="prescribed")
+        self.insect, self.n_phase, self.controls = insect, n_phase, controls
+        self.drive = f"averaged{n_phase}" + ("z" if controls is not None else "")
+        self.state = self.full.state
+        self.input = kinematics_layout() if controls is None else control_layout()
+        self.param, self.output = self.full.param, self.full.output
+        self.p0 = self.full.p0
+        self.u0 = self.full.u0 if controls is None else controls.z_base.copy()
+        self.x0 = np.zeros(self.state.size)
+        x = ca.SX.sym("x", self.state.size)
+        u, p, t = ca.SX.sym("u", self.input.size), ca.SX.sym("p", self.param.size), ca.SX.sym("t")
+        kin = u if controls is None else controls.expr(u)
+        Y, XDOT = phase_sample_function(self.full, n_phase)(x, kin, p)
+        # (x, u, p) -> the outputs and state derivatives at the n_phase phases (columns), for
+        # constraints that must hold at every phase (the torque limit), not only on average
+        self.samples = ca.Function(f"averaged_samples_{n_phase}", [x, u, p], [Y, XDOT],
+                                   ["x", "u", "p"], ["Y", "XDOT"])
+        y_mean, xdot = phase_mean(Y), phase_mean(XDOT)
+        args, names = [x, u, p, t], ["x", "u", "p", "t"]
+        self.function = ca.Function(f"averaged_{n_phase}", args, [xdot, y_mean], names,
+                                    ["xdot", "y"])
+        self.dynamics = ca.Function(f"averaged_dynamics_{n_phase}", args, [xdot], names,
+                                    ["xdot"])
+        self.y_function = ca.Function(f"averaged_outputs_{n_phase}", args, [y_mean], names,
+                                      ["y"])
+
+    @property
+    def nx(self) -> int:
+        return self.state.size
+
+    @property
+    def nu(self) -> int:
+        return self.input.size
+
+    def evaluate(self, x=None, u=None, p=None) -> dict[str, np.ndarray]:
+        """xdot and the mean outputs y at one point (defaults x0, u0, p0), as NumPy arrays."""
+        res = self.function.call({"x": self.x0 if x is None else x,
+                                  "u": self.u0 if u is None else u,
+                                  "p": self.p0 if p is None else p, "t": 0.0})
+        return {k: v.full().ravel() for k, v in res.items()}
 
 
 def phase_samples(model, x, u, p, n_phase: int = 256):
@@ -88,14 +148,17 @@ def actuator_mean_function(model, steps: int = 64) -> ca.Function:
         raise ValueError("actuator_mean_function needs drive='actuator' and no sensors")
     from .integrators import explicit_rk_step  # integrators imports nothing from here
 
-    xb, xw = ca.SX.sym("xb", 12), ca.SX.sym("xw", 8)
+    wings = ["wing_l", "wing_r"]
+    xb = ca.SX.sym("xb", BODY.size)
+    xw = ca.SX.sym("xw", len(model.state.indices(wings)))
     c, p, t = ca.SX.sym("c", 12), ca.SX.sym("p", model.param.size), ca.SX.sym("t")
     f = p[model.param.index("frequency")]
     u = torque_waveform(t, f, c)
-    x = ca.vertcat(xb, xw)
+    x = ca.vertcat(xb, xw)  # the actuator model's state: the body's, then the wings'
     xdot = model.dynamics(x, u, p, t)
     y = model.y_function(x, u, p, t)
-    wing_rhs = ca.Function("wing_rhs", [xw, ca.vertcat(xb, c), p, t], [xdot[12:20]])
+    wing_rhs = ca.Function("wing_rhs", [xw, ca.vertcat(xb, c), p, t],
+                           [model.state.get(xdot, wings)])
     step = explicit_rk_step(wing_rhs, "rk4")
     sample = ca.Function("sample", [xw, xb, c, p, t], [y, xdot])
     h = 1 / (f * steps)
@@ -110,7 +173,7 @@ def actuator_mean_function(model, steps: int = 64) -> ca.Function:
     means = ca.Function("means", [xw, xb, c, p], [y_sum / steps, xdot_sum / steps])
     # initial guess: the steady state of the linear loaded thorax (B_total), exact in phase 0
     guess = _linear_steady_state_map(model)
-    XB, C, P = ca.MX.sym("xb", 12), ca.MX.sym("c", 12), ca.MX.sym("p", model.param.size)
+    XB, C, P = ca.MX.sym("xb", BODY.size), ca.MX.sym("c", 12), ca.MX.sym("p", model.param.size)
     xw0 = solve(ca.DM(guess) @ C, ca.vertcat(XB, C, P))
     y_mean, xdot_mean = means(xw0, XB, C, P)
     return ca.Function(f"actuator_mean_{steps}", [XB, C, P], [y_mean, xdot_mean, xw0],

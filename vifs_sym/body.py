@@ -16,6 +16,7 @@ from __future__ import annotations
 import casadi as ca
 
 from .frames import euler_rates, euler_to_rotation, rot_y
+from .layout import Layout
 
 BODY_STATE = [
     ("position", ["x", "y", "z"]),
@@ -23,6 +24,7 @@ BODY_STATE = [
     ("velocity", ["vx", "vy", "vz"]),
     ("angular_velocity", ["wx", "wy", "wz"]),
 ]
+BODY = Layout(BODY_STATE)  # the 12 body states; every model's state layout begins with them
 
 
 def stroke_to_body(stroke_plane_angle):

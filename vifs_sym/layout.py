@@ -41,6 +41,50 @@ class Layout:
         except KeyError:
             raise KeyError(f"no block {block!r}; expected one of {list(self._slices)}") from None
 
+    def indices(self, keys) -> list[int]:
+        """Positions of names or whole blocks, in the order given: ["attitude", "vz"] ->
+        the three attitude indices, then that of vz."""
+        out: list[int] = []
+        for k in [keys] if isinstance(keys, str) else keys:
+            if k in self._slices:
+                out += list(range(self._slices[k].start, self._slices[k].stop))
+            else:
+                out.append(self.index(k))
+        return out
+
+    def get(self, vec, key):
+        """One entry (a name) or one block of a vector (NumPy or CasADi), or, with a list of
+        names and blocks, those entries in that order. For a NumPy array of shape (..., size)
+        the last axis is the one indexed, so trajectories (n, size) work too."""
+        if isinstance(key, str) and key in self._slices:
+            s = self._slices[key]
+        elif isinstance(key, str):
+            s = self.index(key)
+        else:
+            s = self.indices(key)
+        if isinstance(vec, np.ndarray):
+            return vec[..., s]
+        if isinstance(s, list):
+            return vec[s] if len(s) != 1 else vec[s[0]]
+        return vec[s]
+
+    def set(self, vec: np.ndarray, key, value) -> np.ndarray:
+        """vec with one entry, block or list of them replaced (NumPy, in place; returned)."""
+        if isinstance(key, str) and key in self._slices:
+            vec[..., self._slices[key]] = value
+        elif isinstance(key, str):
+            vec[..., self.index(key)] = value
+        else:
+            vec[..., self.indices(key)] = value
+        return vec
+
+    def subset(self, blocks) -> Layout:
+        """A Layout of some of the blocks, in this layout's order."""
+        missing = [b for b in blocks if b not in self._slices]
+        if missing:
+            raise KeyError(f"no blocks {missing}; expected some of {list(self._slices)}")
+        return Layout([(b, names) for b, names in self.blocks if b in blocks])
+
     def split(self, vec) -> dict:
         """Block name -> sub-vector (works on CasADi SX/MX/DM and NumPy)."""
         return {b: vec[s] for b, s in self._slices.items()}

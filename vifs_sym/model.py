@@ -26,7 +26,8 @@ import numpy as np
 
 from . import actuator as act
 from .aero import wing_aero_function
-from .body import BODY_STATE, body_derivative, gravity_force, stroke_to_body
+from .body import BODY, BODY_STATE, body_derivative, gravity_force, stroke_to_body
+from .controls import kinematic_bounds
 from .environment import Environment
 from .frames import euler_to_rotation
 from .kinematics import kinematics_layout, nominal_parameters, wing_motion
@@ -35,6 +36,7 @@ from .params import Insect
 from .sensors.base import Sensor, SensorContext
 
 WINGS = (("l", 1), ("r", -1))  # suffix, side (+1 left)
+WING_SIDES = ("left", "right")  # the blocks of the kinematics layout, in WINGS order
 
 PARAMS = [
     ("body", ["mass", "Ixx", "Iyy", "Izz", "damping", "rotational_damping",
@@ -135,11 +137,13 @@ class FlightModel:
         p = ca.SX.sym("p", self.param.size)
         t = ca.SX.sym("t")
         P = {n: p[i] for i, n in enumerate(self.param.names)}
-        xb = x[:12]
-        R = euler_to_rotation(xb[3], xb[4], xb[5])
-        v_b, w_b = xb[6:9], xb[9:12]
+        state = self.state.split(x)
+        xb = self.state.get(x, BODY.names)
+        att = state["attitude"]
+        R = euler_to_rotation(att[0], att[1], att[2])
+        v_b, w_b = state["velocity"], state["angular_velocity"]
         R_bs = stroke_to_body(P["stroke_plane_angle"])
-        wind = self.environment.wind(t, xb[0:3], P)
+        wind = self.environment.wind(t, state["position"], P)
         v_air = v_b - R.T @ wind
         v_s, w_s = R_bs.T @ v_air, R_bs.T @ w_b
         hinge = ca.vertcat(P["hinge_x"], P["hinge_y"], P["hinge_z"])
@@ -153,10 +157,11 @@ class FlightModel:
         p_aero, p_act = 0, 0
         for i, (_, side) in enumerate(WINGS):
             if self.drive == "prescribed":
-                q, dq, ddq = wing_motion(t, P["frequency"], u[6 * i:6 * i + 6])
+                q, dq, ddq = wing_motion(t, P["frequency"], self.input.get(u, WING_SIDES[i]))
             else:
-                xw = x[12 + 4 * i:16 + 4 * i]
-                q, dq = ca.vertcat(xw[0], xw[2]), ca.vertcat(xw[1], xw[3])
+                sfx = WINGS[i][0]
+                q = self.state.get(x, [f"stroke_{sfx}", f"rotation_{sfx}"])
+                dq = self.state.get(x, [f"stroke_rate_{sfx}", f"rotation_rate_{sfx}"])
             root_s = R_bs.T @ (hinge + ca.vertcat(0, side * P["root_offset"], 0))
             aero = wing_aero_function(side, opts.coefficients, opts.body_velocity,
                                       opts.body_rotation, opts.smoothing_speed)
@@ -171,7 +176,7 @@ class FlightModel:
             if self.drive == "prescribed":
                 u_w = act.required_torque(self.thorax, q, dq, ddq, load)
             else:
-                u_w = u[2 * i:2 * i + 2]
+                u_w = self.input.get(u, [f"u_stroke_{WINGS[i][0]}", f"u_rotation_{WINGS[i][0]}"])
                 if self.saturate:
                     lim = ins.actuator.torque_limit
                     u_w = ca.fmin(ca.fmax(u_w, -lim), lim)
@@ -194,23 +199,18 @@ class FlightModel:
         f_total = (force_b + gravity_force(R, P["mass"], P["gravity"])
                    - P["damping"] * v_air)
         t_total = torque_b - P["rotational_damping"] * w_b
-        xb_dot = (ca.SX.zeros(12) if self.body_fixed
+        xb_dot = (ca.SX.zeros(BODY.size) if self.body_fixed
                   else body_derivative(xb, f_total, t_total, P["mass"], inertia))
         sensor_xdot, sensor_y = [], []
-        i0 = self.n_core
         for sensor in self.sensors:
             ns = len(sensor.state_names())
-            ctx = SensorContext(
-                t=t, x_body=xb, xdot_body=xb_dot, R=R, position=xb[0:3], v_b=v_b, w_b=w_b,
-                a_b=xb_dot[6:9] + ca.cross(w_b, v_b), w_dot=xb_dot[9:12],
-                frequency=P["frequency"], params=P, environment=self.environment,
-                x_sensor=x[i0:i0 + ns], insect=ins,
-            )
+            ctx = SensorContext.of_body(t, xb, xb_dot, P, self.environment,
+                                        self.state.get(x, sensor.name) if ns else ca.SX(0, 1),
+                                        ins, R=R)
             xs_dot, ys = sensor.equations(ctx)
             if ns:
                 sensor_xdot.append(xs_dot)
             sensor_y.append(ys)
-            i0 += ns
         xdot = ca.vertcat(xb_dot, *wing_xdot, *sensor_xdot)
         outs = [ca.vertcat(*out[k]) for k, _ in OUTPUTS] + sensor_y
         names = [k for k, _ in OUTPUTS] + [s.name for s in self.sensors]
@@ -226,10 +226,7 @@ class FlightModel:
         if self.drive == "actuator":
             lim = self.insect.actuator.torque_limit
             return -lim * np.ones(4), lim * np.ones(4)
-        lim = self.insect.limits
-        one_lo = [0.0, -lim.stroke_max, 0.0, np.pi / 2 - lim.rotation_max, 0.0, -np.pi / 2]
-        one_hi = [2 * lim.stroke_max, lim.stroke_max, 0.99, np.pi / 2, 20.0, np.pi / 2]
-        return np.array(one_lo * 2), np.array(one_hi * 2)
+        return kinematic_bounds(self.insect)
 
     def evaluate(self, x=None, u=None, p=None, t=0.0) -> dict[str, np.ndarray]:
         """All named outputs at one point, as NumPy arrays (defaults: x0, u0, p0)."""

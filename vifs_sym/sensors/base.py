@@ -38,6 +38,26 @@ class SensorContext:
     insect: object = None
     extra: dict = field(default_factory=dict)
 
+    @staticmethod
+    def of_body(t, x_body, xdot_body, params: dict, environment, x_sensor, insect=None,
+                R=None) -> SensorContext:
+        """The context of a body in the state x_body with derivative xdot_body (the 12 body
+        states): rotation, velocities and accelerations derived from them, in one place for
+        the flight model, the prescribed-motion harness and any other driver. R: the rotation
+        matrix where the caller has it already (else from the Euler angles)."""
+        from ..body import BODY
+        from ..frames import euler_to_rotation
+
+        att = BODY.get(x_body, "attitude")
+        v_b, w_b = BODY.get(x_body, "velocity"), BODY.get(x_body, "angular_velocity")
+        return SensorContext(
+            t=t, x_body=x_body, xdot_body=xdot_body,
+            R=euler_to_rotation(att[0], att[1], att[2]) if R is None else R,
+            position=BODY.get(x_body, "position"), v_b=v_b, w_b=w_b,
+            a_b=BODY.get(xdot_body, "velocity") + ca.cross(w_b, v_b),
+            w_dot=BODY.get(xdot_body, "angular_velocity"), frequency=params["frequency"],
+            params=params, environment=environment, x_sensor=x_sensor, insect=insect)
+
     @property
     def gravity_inertial(self):
         return ca.vertcat(0, 0, -self.params["gravity"])

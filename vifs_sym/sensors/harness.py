@@ -47,9 +47,7 @@ def prescribed_motion_function(sensor: Sensor, motion: Motion, insect: Insect,
     a_b = R.T @ p_ddot  # = v_b' + w_b x v_b
     x_body = ca.vertcat(pos, euler, v_b, w_b)
     xdot_body = ca.vertcat(p_dot, ca.jacobian(euler, t), a_b - ca.cross(w_b, v_b), w_dot)
-    ctx = SensorContext(t=t, x_body=x_body, xdot_body=xdot_body, R=R, position=pos, v_b=v_b,
-                        w_b=w_b, a_b=a_b, w_dot=w_dot, frequency=P["frequency"], params=P,
-                        environment=env, x_sensor=xs, insect=insect)
+    ctx = SensorContext.of_body(t, x_body, xdot_body, P, env, xs, insect, R=R)
     xs_dot, ys = sensor.equations(ctx)
     if xs.numel() == 0:
         xs_dot = ca.SX(0, 1)

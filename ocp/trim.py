@@ -21,11 +21,12 @@ import casadi as ca
 import numpy as np
 
 import vifs_sym as vs
-from vifs_sym.averaging import phase_sample_function
-from vifs_sym.integrators import explicit_rk_step
+from vifs_sym.averaging import AveragedModel, phase_mean
+from vifs_sym.body import BODY
+from vifs_sym.controls import CONTROLS, ControlMap, control_bounds, stroke_extents
+from vifs_sym.integrators import one_beat_map
 from vifs_sym.kinematics import kinematics_layout
 
-TRIM_PARAMS = ("amplitude", "offset", "aoa_mid", "rotation_phase")
 BALANCE = ("vx", "vy", "vz", "wx", "wy", "wz")
 
 
@@ -38,7 +39,7 @@ class TrimResult:
     insect: str
     kinematics: dict[str, float]  # the 12 kinematic parameters (SI: rad)
     u: np.ndarray  # the same as a vector (kinematics_layout order)
-    x: np.ndarray  # trimmed body state (12; roll, pitch set, all else 0)
+    x: np.ndarray  # trimmed body state (BODY layout; roll, pitch set, all else 0)
     residual: float  # max |wingbeat-mean body acceleration| (m/s^2 and rad/s^2)
     residual_relative: float  # residual of forces / weight, torques / (weight * wing length)
     mean_lift: float
@@ -62,8 +63,8 @@ class TrimResult:
         return {
             "insect": self.insect,
             "kinematics_deg": k,
-            "roll_deg": float(np.degrees(self.x[3])),
-            "pitch_deg": float(np.degrees(self.x[4])),
+            "roll_deg": float(np.degrees(BODY.get(self.x, "roll"))),
+            "pitch_deg": float(np.degrees(BODY.get(self.x, "pitch"))),
             "residual_max_accel": self.residual,
             "residual_relative": self.residual_relative,
             "mean_lift_N": self.mean_lift,
@@ -78,54 +79,42 @@ class TrimResult:
         }
 
 
-def _kinematic_map(model, nominal):
-    """Symbols z (8 trim parameters) -> the 12-vector u, shapes fixed at nominal."""
-    lay = kinematics_layout()
-    z = ca.SX.sym("z", 2 * len(TRIM_PARAMS))
-    u = [ca.SX(float(v)) for v in nominal]
-    names = []
-    for w_i, w in enumerate(("left", "right")):
-        for j, n in enumerate(TRIM_PARAMS):
-            u[lay.index(f"{n}_{w}")] = z[w_i * len(TRIM_PARAMS) + j]
-            names.append(f"{n}_{w}")
-    return z, ca.vertcat(*u), names
-
-
 def hover_trim(insect: vs.Insect, n_phase: int = 48, u_nominal=None,
                tol: float = 1e-10) -> TrimResult:
     model = vs.FlightModel(insect, drive="prescribed")
     p = model.p0
     nominal = model.u0 if u_nominal is None else np.asarray(u_nominal, float)
-    z, u_of_z, znames = _kinematic_map(model, nominal)
+    controls = ControlMap(nominal)
+    avg = AveragedModel(insect, n_phase, controls)
+    z = ca.SX.sym("z", len(CONTROLS))
+    u_of_z = controls.expr(z)
     roll, pitch = ca.SX.sym("roll"), ca.SX.sym("pitch")
-    x = ca.vertcat(0, 0, 0, roll, pitch, 0, 0, 0, 0, 0, 0, 0)
-    samples = phase_sample_function(model, n_phase)
-    Y, XDOT = samples(x, u_of_z, p)
-    xdot_mean = ca.sum2(XDOT) / n_phase
+    x = ca.SX.zeros(BODY.size)
+    x[BODY.index("roll")], x[BODY.index("pitch")] = roll, pitch
+    Y, XDOT = avg.samples(x, z, p)
+    xdot_mean = phase_mean(XDOT)
     L, lim = insect.wing.length, insect.actuator.torque_limit
     g = insect.environment.gravity
     # balance in units of g and g / L, so force and torque residuals are comparable
-    balance = ca.vertcat(xdot_mean[6:9] / g, xdot_mean[9:12] * L / g)
+    balance = ca.vertcat(BODY.get(xdot_mean, "velocity") / g,
+                         BODY.get(xdot_mean, "angular_velocity") * L / g)
     lay_y = model.output
     torques = ca.vertcat(*[Y[lay_y.index(n), :].T for n in lay_y.names
                            if n.startswith(("u_stroke", "u_rotation"))])
     lay_u = kinematics_layout()
     stroke_max = insect.limits.stroke_max
-    mech = []
-    for w in ("left", "right"):
-        a, o = u_of_z[lay_u.index(f"amplitude_{w}")], u_of_z[lay_u.index(f"offset_{w}")]
-        mech += [a / 2 + o, a / 2 - o]
+    mech = stroke_extents(z)
     w_vec = ca.vertcat(z, roll, pitch)
-    z0 = np.array([nominal[lay_u.index(n)] for n in znames])
+    z0 = controls.z_base
     dev = z - z0
     cost = ca.sumsqr(dev) + ca.sumsqr(ca.vertcat(roll, pitch))
-    g_all = ca.vertcat(balance, torques / lim, ca.vertcat(*mech))
+    g_all = ca.vertcat(balance, torques / lim, mech)
     n_bal, n_tq = balance.numel(), torques.numel()
-    lbg = np.r_[np.zeros(n_bal), -np.ones(n_tq), -np.inf * np.ones(len(mech))]
-    ubg = np.r_[np.zeros(n_bal), np.ones(n_tq), stroke_max * np.ones(len(mech))]
-    lo, hi = model.input_bounds()
-    lbx = np.r_[[lo[lay_u.index(n)] for n in znames], -np.pi / 3, -np.pi / 2.2]
-    ubx = np.r_[[hi[lay_u.index(n)] for n in znames], np.pi / 3, np.pi / 2.2]
+    lbg = np.r_[np.zeros(n_bal), -np.ones(n_tq), -np.inf * np.ones(mech.numel())]
+    ubg = np.r_[np.zeros(n_bal), np.ones(n_tq), stroke_max * np.ones(mech.numel())]
+    lo, hi = control_bounds(insect)
+    lbx = np.r_[lo, -np.pi / 3, -np.pi / 2.2]
+    ubx = np.r_[hi, np.pi / 3, np.pi / 2.2]
     solver = ca.nlpsol("trim", "ipopt", {"x": w_vec, "f": cost, "g": g_all},
                        {"ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "constr_viol_tol": tol,
                                   "max_iter": 300}, "print_time": False})
@@ -156,13 +145,12 @@ def hover_trim(insect: vs.Insect, n_phase: int = 48, u_nominal=None,
     bal, tq, u_opt, Yv, xdm = (v.full() for v in F(wopt))
     u_opt = u_opt.ravel()
     Yv = Yv.T  # (n, ny)
-    xt = np.zeros(12)
-    xt[3], xt[4] = wopt[-2], wopt[-1]
+    xt = BODY.from_dict({"roll": wopt[-2], "pitch": wopt[-1]})
     mean = Yv.mean(axis=0)
     peak = float(np.max(np.abs(tq)))
     return TrimResult(
         insect=insect.name, kinematics=lay_u.to_dict(u_opt), u=u_opt, x=xt,
-        residual=float(np.max(np.abs(xdm.ravel()[6:12]))),
+        residual=float(np.max(np.abs(BODY.get(xdm.ravel(), ["velocity", "angular_velocity"])))),
         residual_relative=float(np.max(np.abs(bal))),
         mean_lift=float(mean[lay_y.index("lift_l")] + mean[lay_y.index("lift_r")]),
         weight=insect.weight,
@@ -201,40 +189,32 @@ class PeriodicOrbit:
                 "solver": self.solver}
 
 
-def one_beat_map(model, steps_per_beat: int) -> ca.Function:
-    """(x0, u, p) -> x(T): the flow over one wingbeat with the model's RK4 step, as SX."""
-    step = explicit_rk_step(model.dynamics, "rk4")
-    x, u, p = (ca.SX.sym(n, s) for n, s in (("x", model.nx), ("u", model.nu),
-                                           ("p", model.param.size)))
-    f = p[model.param.index("frequency")]
-    h = 1 / (f * steps_per_beat)
-    xk = x
-    for k in range(steps_per_beat):
-        xk = step(xk, u, p, k * h, h)
-    return ca.Function("one_beat", [x, u, p], [xk], ["x0", "u", "p"], ["xT"])
-
-
 def periodic_orbit(insect: vs.Insect, trim: TrimResult, steps_per_beat: int = 40,
                    tol: float = 1e-13, max_iter: int = 20) -> PeriodicOrbit:
     """The periodic hover orbit near the averaged trim: minimum-norm Newton steps on the
     (scaled) periodicity gap, in the initial body state and the trim's control parameters."""
     model = vs.FlightModel(insect, drive="prescribed")
     flow = one_beat_map(model, steps_per_beat)
-    free = [3, 4, 6, 7, 8, 9, 10, 11]  # roll, pitch, velocities, rates (position, yaw at 0)
+    # roll, pitch, velocities, rates are free; position and yaw stay at 0 (hover is invariant)
+    free = BODY.indices(["roll", "pitch", "velocity", "angular_velocity"])
     xs = ca.SX.sym("xs", len(free))
-    z, u_of_z, znames = _kinematic_map(model, trim.u)
-    x0 = ca.SX.zeros(12)
+    controls = ControlMap(trim.u)
+    z = ca.SX.sym("z", len(CONTROLS))
+    u_of_z = controls.expr(z)
+    x0 = ca.SX.zeros(BODY.size)
     for i, j in enumerate(free):
         x0[j] = xs[i]
     gap = flow(x0, u_of_z, model.p0) - x0
     # scale the gaps to comparable sizes (m, rad, m/s, rad/s over one wingbeat)
     L, g = insect.wing.length, insect.environment.gravity
     T = 1 / insect.kinematics.frequency
-    scale = np.r_[np.ones(3) * L, np.ones(3), np.ones(3) * g * T, np.ones(3) * g * T / L]
+    scale = BODY.set(np.ones(BODY.size), "position", L)
+    BODY.set(scale, "velocity", g * T)
+    BODY.set(scale, "angular_velocity", g * T / L)
     w = ca.vertcat(xs, z)
     F = ca.Function("orbit_newton", [w], [gap / scale, ca.jacobian(gap / scale, w), gap])
-    w_k = np.r_[trim.x[free], [trim.kinematics[n] for n in znames]]
-    D = np.r_[1e3 * np.ones(len(free)), np.ones(len(znames))]
+    w_k = np.r_[trim.x[free], controls.z_base]
+    D = np.r_[1e3 * np.ones(len(free)), np.ones(len(CONTROLS))]
     history = []
     for _ in range(max_iter):
         r, J, _ = (v.full() for v in F(w_k))
@@ -244,8 +224,8 @@ def periodic_orbit(insect: vs.Insect, trim: TrimResult, steps_per_beat: int = 40
         # weighted minimum-norm step: the initial state is cheap to move, the kinematics not
         w_k = w_k - D * np.linalg.lstsq(J * D, r.ravel(), rcond=None)[0]
     res = F(w_k)[2].full().ravel()
-    u = ca.Function("u_of_z", [z], [u_of_z])(w_k[len(free):]).full().ravel()
-    x0v = np.zeros(12)
+    u = controls.kinematics(w_k[len(free):])
+    x0v = np.zeros(BODY.size)
     x0v[free] = w_k[:len(free)]
     residual = float(np.max(np.abs(res)))
     if not np.isfinite(residual) or history[-1] > 1e-6:

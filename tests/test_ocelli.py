@@ -282,3 +282,33 @@ def test_inside_flight_model():
     bound = k_o * (roll**2 + pitch**2)
     assert np.all(np.abs(r.o("ocelli_y1") - k_o * roll) <= bound * np.abs(roll))
     assert np.all(np.abs(r.o("ocelli_y2") - k_o * pitch) <= bound * np.abs(pitch))
+
+
+def test_renamed_sensor_names_its_own_primary_outputs():
+    """Two ocelli in one FlightModel, one renamed: each sensor's primary outputs (what the plots
+    show) carry its own name, are among its outputs and are its y1, y2. Checked against the
+    closed form for point receptors under the zenith sky: a roll phi puts the left and right
+    axes at elevations lambda +- phi, so y1 = I(lambda + phi) - I(lambda - phi) with
+    I(e) = I_min + dI ((1 + sin e) / 2)^2, and the rear and front axes at the same elevation,
+    so y2 = 0."""
+    default = Ocelli()
+    renamed = Ocelli(name="dorsal_ocelli", raw_outputs=False, half_angle=0.0)
+    assert renamed.primary_outputs() == ["dorsal_ocelli_y1", "dorsal_ocelli_y2"]
+    assert default.primary_outputs() == ["ocelli_y1", "ocelli_y2"]
+    for s in (default, renamed):
+        assert set(s.primary_outputs()) <= set(s.output_names())
+    m = vs.FlightModel(vs.Insect.preset("blowfly_mfi"), sensors=[default, renamed],
+                       environment=Environment(sky=SKY))
+    roll = 0.2
+    x = m.state.from_dict({"roll": roll}, m.x0)
+    y = np.array(m.y_function(x, m.u0, m.p0, 0.0)).ravel()
+    y1, y2 = (y[m.output.index(n)] for n in renamed.primary_outputs())
+
+    def sky(elevation):
+        return SKY.i_min + DI * ((1 + math.sin(elevation)) / 2) ** 2
+
+    assert y1 == pytest.approx(sky(LAT + roll) - sky(LAT - roll), rel=1e-12)
+    assert abs(y2) < 1e-15
+    # the default sensor's primary outputs are its own y1, y2 (cones, so only the sign here)
+    d1, d2 = (y[m.output.index(n)] for n in default.primary_outputs())
+    assert d1 > 0 and abs(d2) < 1e-15

@@ -164,9 +164,10 @@ class Ocelli(Sensor):
         names = ["y1", "y2"] + (["I1", "I2", "I3", "I4"] if self.raw_outputs else [])
         return [f"{self.name}_{n}" for n in names]
 
-
     def primary_outputs(self) -> list[str]:
-        return ["ocelli_y1", "ocelli_y2"]
+        """y1 and y2 (roll and pitch), under this sensor's own name; not the raw intensities."""
+        return [f"{self.name}_{n}" for n in ("y1", "y2")]
+
     def equations(self, ctx: SensorContext):
         return ca.SX(0, 1), self.response(ctx.R, ctx.position, ctx.environment.sky)
 

@@ -138,12 +138,12 @@ def hover_forces(insect: Insect, n_phases: int = 256, model: FlightModel | None 
     idx = {n: model.output.index(n) for n, _ in FORCE_OUTPUTS}
     mean = {n: float(y[:, i].mean()) for n, i in idx.items()}
     peak = {n: float(np.abs(y[:, i]).max()) for n, i in idx.items()}
-    R = np.array(euler_to_rotation(*x[3:6]))
+    R = np.array(euler_to_rotation(*model.state.get(x, "attitude")))
     f_body = np.array([mean["force_x"], mean["force_y"], mean["force_z"]])
     return HoverForces(
         species=insect.name, frequency=insect.kinematics.frequency, n_phases=n_phases,
         weight=insect.weight, torque_limit=insect.actuator.torque_limit, mean=mean, peak=peak,
-        kinematics=insect.to_dict()["kinematics"], pitch=float(x[4]),
+        kinematics=insect.to_dict()["kinematics"], pitch=float(model.state.get(x, "pitch")),
         vertical_force=float((R @ f_body)[2]),
     )
 

@@ -41,7 +41,8 @@ def gravity_force(R, mass, gravity):
 def body_derivative(xb, force_b, torque_b, mass, inertia):
     """d/dt of the 12 body states under the total body-frame wrench (inertia: principal Ixx,
     Iyy, Izz)."""
-    att, v, w = xb[3:6], xb[6:9], xb[9:12]
+    att = BODY.get(xb, "attitude")
+    v, w = BODY.get(xb, "velocity"), BODY.get(xb, "angular_velocity")
     R = euler_to_rotation(att[0], att[1], att[2])
     Iw = inertia * w
     return ca.vertcat(

@@ -123,17 +123,38 @@ def linearize(insect: vs.Insect, trim: TrimResult, n_phase: int = 48) -> Lineari
                          coupling=_coupling(A, states))
 
 
-def linearize_beat_map(insect: vs.Insect, orbit: PeriodicOrbit) -> BeatMapLinearization:
+def linearize_beat_map(insect: vs.Insect, orbit: PeriodicOrbit, model=None
+                       ) -> BeatMapLinearization:
     """The full model's one-wingbeat map, with the orbit's integrator (RK4, its steps per
-    wingbeat), linearised at the periodic orbit in the state and the control parameters."""
-    model = vs.FlightModel(insect, drive="prescribed")
-    controls = ControlMap(orbit.u)
+    wingbeat), linearised at the periodic orbit in the state and the control parameters.
+
+    model: None, the prescribed-kinematics model (12 body states); or the
+    vifs_sym.generator.CommandedModel the orbit is of (periodic_orbit(..., model=)). Its
+    generator blends from the previous wingbeat's command, so the map's state is the model's
+    state followed by that command (states named `<control>_previous`): the wingbeat-rate
+    system is x_{k+1} = F(x_k, z_k, z_{k-1}), z_k = z_k."""
+    if model is None:
+        model = vs.FlightModel(insect, drive="prescribed")
+        controls = ControlMap(orbit.u)
+    else:
+        controls = model.controls
     flow = one_beat_map(model, orbit.steps_per_beat)
+    commanded = model.drive == "commanded"
     x, z = ca.SX.sym("x", model.nx), ca.SX.sym("z", len(CONTROLS))
-    xT = flow(x, controls.expr(z), model.p0)
-    jac = ca.Function("beat_map_jacobians", [x, z], [ca.jacobian(xT, x), ca.jacobian(xT, z)])
-    Phi, Gamma = (m.full() for m in jac(orbit.x0, controls.z_base))
-    states = model.state.names
+    z_orbit = controls.controls(orbit.u)
+    if commanded:
+        zp = ca.SX.sym("zp", len(CONTROLS))
+        xa = ca.vertcat(x, zp)
+        xT = ca.vertcat(flow(x, ca.vertcat(z, zp, 0), model.p0), z)
+        point = np.r_[orbit.x0, z_orbit]
+        states = model.state.names + model.input.subset(["previous"]).names
+    else:
+        xa = x
+        xT = flow(x, controls.expr(z), model.p0)
+        point = orbit.x0
+        states = model.state.names
+    jac = ca.Function("beat_map_jacobians", [xa, z], [ca.jacobian(xT, xa), ca.jacobian(xT, z)])
+    Phi, Gamma = (m.full() for m in jac(point, z_orbit))
     return BeatMapLinearization(Phi=Phi, Gamma=Gamma, states=states, inputs=list(INPUTS),
-                                dt=1 / insect.kinematics.frequency, x_orbit=orbit.x0.copy(),
-                                z_orbit=controls.z_base.copy(), coupling=_coupling(Phi, states))
+                                dt=1 / insect.kinematics.frequency, x_orbit=point.copy(),
+                                z_orbit=z_orbit.copy(), coupling=_coupling(Phi, states))

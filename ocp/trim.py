@@ -177,43 +177,65 @@ def _polish(w_vec, balance, w0, iterations: int = 5):
 
 @dataclass
 class PeriodicOrbit:
-    x0: np.ndarray  # initial body state of the periodic hover orbit
-    u: np.ndarray  # kinematics
-    residual: float  # max |x(T) - x(0)| over the body states
+    x0: np.ndarray  # state of the periodic hover orbit at phase 0 (the model's state layout)
+    u: np.ndarray  # kinematics (12)
+    residual: float  # max |x(T) - x(0)| over the states
     steps_per_beat: int
     solver: dict = field(default_factory=dict)
+    drive: str = "prescribed"  # of the model the orbit is of
 
     def to_dict(self) -> dict:
         return {"x0": self.x0.tolist(), "u": self.u.tolist(),
                 "periodicity_residual": self.residual, "steps_per_beat": self.steps_per_beat,
-                "solver": self.solver}
+                "drive": self.drive, "solver": self.solver}
+
+
+def _orbit_scale(model, insect) -> np.ndarray:
+    """Sizes that make the one-wingbeat gaps of every state comparable: m, rad, m/s, rad/s
+    over one wingbeat for the body; rad and rad per radian of phase for the wings."""
+    L, g = insect.wing.length, insect.environment.gravity
+    f = insect.kinematics.frequency
+    T = 1 / f
+    body = BODY.set(np.ones(BODY.size), "position", L)
+    BODY.set(body, "velocity", g * T)
+    BODY.set(body, "angular_velocity", g * T / L)
+    scale = np.ones(model.nx)
+    model.state.set(scale, BODY.names, body)
+    rates = [n for n in model.state.names if n.startswith(("stroke_rate_", "rotation_rate_"))]
+    if rates:
+        model.state.set(scale, rates, 2 * np.pi * f)
+    return scale
 
 
 def periodic_orbit(insect: vs.Insect, trim: TrimResult, steps_per_beat: int = 40,
-                   tol: float = 1e-13, max_iter: int = 20) -> PeriodicOrbit:
+                   tol: float = 1e-13, max_iter: int = 20, model=None) -> PeriodicOrbit:
     """The periodic hover orbit near the averaged trim: minimum-norm Newton steps on the
-    (scaled) periodicity gap, in the initial body state and the trim's control parameters."""
-    model = vs.FlightModel(insect, drive="prescribed")
+    (scaled) periodicity gap, in the initial state and the trim's control parameters.
+
+    model: None, the prescribed-kinematics model (the body's 12 states); or a
+    vifs_sym.generator.CommandedModel (the wings driven through the thorax by the
+    wing-trajectory generator, the command held at every wingbeat), whose orbit includes the
+    wing states (and any sensor states). Position and yaw stay at 0: hover is invariant in them."""
+    commanded = model is not None
+    if not commanded:
+        model = vs.FlightModel(insect, drive="prescribed")
+        controls = ControlMap(trim.u)
+    else:
+        controls = model.controls
     flow = one_beat_map(model, steps_per_beat)
-    # roll, pitch, velocities, rates are free; position and yaw stay at 0 (hover is invariant)
-    free = BODY.indices(["roll", "pitch", "velocity", "angular_velocity"])
+    free = [i for i, n in enumerate(model.state.names) if n not in ("x", "y", "z", "yaw")]
     xs = ca.SX.sym("xs", len(free))
-    controls = ControlMap(trim.u)
     z = ca.SX.sym("z", len(CONTROLS))
-    u_of_z = controls.expr(z)
-    x0 = ca.SX.zeros(BODY.size)
+    u_of_z = (ca.vertcat(z, z, 0) if commanded else controls.expr(z))
+    x0 = ca.SX.zeros(model.nx)
     for i, j in enumerate(free):
         x0[j] = xs[i]
     gap = flow(x0, u_of_z, model.p0) - x0
-    # scale the gaps to comparable sizes (m, rad, m/s, rad/s over one wingbeat)
-    L, g = insect.wing.length, insect.environment.gravity
-    T = 1 / insect.kinematics.frequency
-    scale = BODY.set(np.ones(BODY.size), "position", L)
-    BODY.set(scale, "velocity", g * T)
-    BODY.set(scale, "angular_velocity", g * T / L)
+    scale = _orbit_scale(model, insect)
     w = ca.vertcat(xs, z)
     F = ca.Function("orbit_newton", [w], [gap / scale, ca.jacobian(gap / scale, w), gap])
-    w_k = np.r_[trim.x[free], controls.z_base]
+    x_guess = (model.reference_state(controls.z_base, trim.x) if commanded else trim.x)
+    w_k = np.r_[x_guess[free], controls.z_base]
     D = np.r_[1e3 * np.ones(len(free)), np.ones(len(CONTROLS))]
     history = []
     for _ in range(max_iter):
@@ -225,7 +247,7 @@ def periodic_orbit(insect: vs.Insect, trim: TrimResult, steps_per_beat: int = 40
         w_k = w_k - D * np.linalg.lstsq(J * D, r.ravel(), rcond=None)[0]
     res = F(w_k)[2].full().ravel()
     u = controls.kinematics(w_k[len(free):])
-    x0v = np.zeros(BODY.size)
+    x0v = np.zeros(model.nx)
     x0v[free] = w_k[:len(free)]
     residual = float(np.max(np.abs(res)))
     if not np.isfinite(residual) or history[-1] > 1e-6:
@@ -233,4 +255,4 @@ def periodic_orbit(insect: vs.Insect, trim: TrimResult, steps_per_beat: int = 40
                         f"periodicity gap {history[-1]:.3g} after {len(history)} Newton steps")
     return PeriodicOrbit(x0=x0v, u=u, residual=residual, steps_per_beat=steps_per_beat,
                          solver={"method": "minimum-norm Newton", "iterations": len(history),
-                                 "scaled_gap_history": history})
+                                 "scaled_gap_history": history}, drive=model.drive)

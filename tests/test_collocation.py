@@ -105,3 +105,72 @@ def test_path_constraint_at_some_points_with_bounds_per_interval():
     assert r.x[1, 0] == pytest.approx(0.1, abs=1e-7)
     with pytest.raises(ValueError, match="points"):
         oc.add_path("bad", ca.Function("g", [x, u, t], [x]), 0, 1, points=[3])
+
+
+def _drift_problem():
+    """x' = u + p + q(t) on [0, 1] from x(0) = a to x(1) = b at least int u^2, with p a global
+    parameter and q a parameter per collocation point: u is constant (the cost is convex and
+    only the integral of u is fixed), u = b - a - p - int q, cost u^2; |u| <= 5 keeps an
+    inequality in the problem, so that the barrier method has work to do."""
+    x, u, t, p = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("t"), ca.SX.sym("p", 2)
+    oc = Collocation(ca.Function("f", [x, u, t, p], [u + p[0] + p[1]]), 10, 3, horizon=1.0,
+                     n_params=1, n_point_params=1)
+    oc.set_lagrange(ca.Function("L", [x, u, t], [u**2]))
+    oc.set_bounds(u=(-5, 5))
+    return oc
+
+
+def test_resolve_with_new_parameters_and_bounds_reuses_the_solver():
+    """One NLP and one warm-start solver for every re-solve: new global and point parameters
+    and new initial and final states (bounds) change the optimum to the closed form each time,
+    and a re-solve builds nothing and takes few IPOPT iterations. q(t) = c t is sampled at the
+    collocation points; Radau quadrature of degree 3 integrates it exactly (int q = c / 2)."""
+    oc = _drift_problem()
+    cases = [(0.2, 0.0, 0.0, 1.0), (-0.5, 0.0, 0.0, 1.0), (0.7, 0.4, 0.0, 1.0),
+             (0.1, -1.0, 0.3, 1.5)]
+    r = None
+    for i, (p, c, a, b) in enumerate(cases):
+        oc.set_parameters(p=p, point=c * oc.point_times()[..., None])
+        oc.set_bounds(x0=(a, a), xT=(b, b))
+        builds = oc.solver_builds
+        r = oc.solve() if r is None else oc.solve(warm=r)
+        u_opt = b - a - p - c / 2
+        np.testing.assert_allclose(r.u.ravel(), u_opt, atol=1e-7)
+        assert r.cost == pytest.approx(u_opt**2, rel=1e-8, abs=1e-12)
+        assert r.x[-1, 0] == pytest.approx(b, abs=1e-9)
+        if i >= 2:  # the cold solver, then the warm-start one (its own IPOPT options)
+            assert oc.solver_builds == builds and not r.stats["solver_built"]
+            assert r.stats["warm_start"] and r.stats["iterations"] <= 3
+    assert oc.transcriptions == 1 and oc.solver_builds == 2
+
+
+def test_ipopt_options_and_path_bounds_apply_at_every_solve():
+    """IPOPT options given after the first solve are honoured (a solver per option set, kept:
+    going back to earlier options builds nothing), and new path bounds move the optimum of
+    test_path_constraint_at_some_points_with_bounds_per_interval to its closed form without a
+    new NLP: a cap c on x(1/4) gives u = 4 c, then (1 - c) / 0.75."""
+    x, u, t = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("t")
+    oc = Collocation(ca.Function("f", [x, u, t], [u]), 4, degree=2, horizon=1.0)
+    oc.set_lagrange(ca.Function("L", [x, u, t], [u**2]))
+    oc.add_path("x cap", ca.Function("g", [x, u, t], [x]), -np.inf,
+                [[0.1], [np.inf], [np.inf], [np.inf]], points=[2])
+    oc.set_bounds(x0=(0.0, 0.0), xT=(1.0, 1.0))
+    r = oc.solve()
+    short = oc.solve(ipopt_options={"max_iter": 1}, raise_on_failure=False)
+    assert short.stats["return_status"] == "Maximum_Iterations_Exceeded"
+    assert oc.solver_builds == 2
+    for cap in (0.2, 0.05):
+        oc.set_path_bounds("x cap", -np.inf, [[cap], [np.inf], [np.inf], [np.inf]])
+        r = oc.solve(warm=r)
+        np.testing.assert_allclose(r.u.ravel(), [4 * cap] + [(1 - cap) / 0.75] * 3, atol=1e-6)
+    again = oc.solve()  # the first option set: its solver is kept
+    np.testing.assert_allclose(again.u.ravel(), r.u.ravel(), atol=1e-6)
+    assert oc.solver_builds == 3 and oc.transcriptions == 1
+    with pytest.raises(KeyError, match="x cap"):
+        oc.set_path_bounds("no such constraint", 0, 1)
+
+
+def test_parameter_inputs_are_checked():
+    x, u, t, p = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("t"), ca.SX.sym("p", 3)
+    with pytest.raises(ValueError, match="parameter input has 3 entries"):
+        Collocation(ca.Function("f", [x, u, t, p], [u]), 4, horizon=1.0, n_params=1)

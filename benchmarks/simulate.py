@@ -187,7 +187,7 @@ def run(args) -> dict:
 
     # --- where the time goes ----------------------------------------------------------------------
     log("diagnostics: operation counts, trajectory independence ...")
-    step_ops = op_counts(sim.step)
+    step_ops = op_counts(sim.step_function)
     dyn_ops = op_counts(m.dynamics)
     # the compute of the first wingbeats (from rest) and of the last ones (tumbling)
     n_seg = max(1, min(n_beats // 2, round(0.05 * f)))
@@ -261,7 +261,7 @@ def run(args) -> dict:
 
 
 def sim_step_ops(sim) -> int:
-    return sim.step.n_instructions()
+    return sim.step_function.n_instructions()
 
 
 def sensor_sets():

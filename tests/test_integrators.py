@@ -3,7 +3,10 @@
 Checked against: the interpreted CasADi Function (the compiled C must give the same numbers), the
 convergence order of each Runge-Kutta method on the full model (error against a fine-step
 reference as the step halves), the documented input shapes and error messages, the open-loop
-instability of hover (the blowfly pitches over), and the on-disk compile cache.
+instability of hover (the blowfly pitches over), and the on-disk compile cache. The wingbeat loop
+of run() and step() is checked against CasADi's own accumulation of the wingbeat (a mapaccum over
+the whole run, evaluated on DM), and the joint CSE of the step against the step and the outputs
+evaluated separately.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import pytest
 
 import vifs_sym as vs
 from vifs_sym import integrators
-from vifs_sym.integrators import SimulationError, Simulator
+from vifs_sym.integrators import SimulationError, Simulator, explicit_rk_step
 
 U_ACT = np.array([8e-6, 2e-6, 8e-6, 2e-6])  # a constant actuator input inside the 10 uN m limit
 
@@ -195,6 +198,123 @@ def test_bad_shapes_name_the_expected_shape(models):
 
 
 # ----------------------------------------------------------------------------------------------
+# The step Function, one wingbeat at a time, runs of any length
+
+
+@pytest.mark.parametrize("drive", ["prescribed", "actuator"])
+def test_joint_cse_of_step_and_outputs_changes_no_number(models, drive):
+    """The Simulator's step Function (one CSE over x_next and y) gives bitwise the RK4 step and
+    the model outputs evaluated as separate Functions, at random states and times, with fewer
+    operations than the two together."""
+    m = models[drive]
+    sim = Simulator(m, 8, compiled=False)
+    rk4 = explicit_rk_step(m.dynamics)
+    rng = np.random.default_rng(1)
+    h = 1 / (m.insect.kinematics.frequency * 40)
+    u = m.u0 if drive == "prescribed" else U_ACT
+    for _ in range(20):
+        x = m.x0 + 0.2 * rng.standard_normal(m.nx)
+        t = rng.uniform(0, 0.01)
+        x_next, y = sim.step_function(x, u, m.p0, t, h)
+        np.testing.assert_array_equal(np.array(x_next), np.array(rk4(x, u, m.p0, t, h)))
+        np.testing.assert_array_equal(np.array(y), np.array(m.y_function(x, u, m.p0, t)))
+    separate = rk4.n_instructions() + m.y_function.n_instructions()
+    assert sim.step_function.n_instructions() < separate
+
+
+def _accumulated(sim, n, x0, U, t0=0.0):
+    """n wingbeats as one call of CasADi's mapaccum of the wingbeat on DM (the accumulation the
+    Simulator used before it looped over wingbeats): (X (N+1, nx), Y (N, ny))."""
+    m, S = sim.model, sim.steps_per_beat
+    h = 1.0 / (m.p0[m.param.index("frequency")] * S)
+    T0 = t0 + h * S * np.arange(n)
+    _, X, Y = sim.beat.mapaccum(n)(x0, U.T, np.tile(m.p0[:, None], n), T0[None, :],
+                                   np.full((1, n), h))
+    return np.vstack([x0[None, :], np.array(X).T]), np.array(Y).T
+
+
+def test_runs_of_lengths_never_seen_match_the_accumulated_wingbeat(models):
+    """Runs of 1, 3, 7 and 12 wingbeats (across the divergence-check chunks), each length new to
+    the Simulator, give bitwise the states and outputs of CasADi's mapaccum of the wingbeat over
+    the same length, with per-step actuator inputs; a shorter run is bitwise the start of a
+    longer one."""
+    m = models["actuator"]
+    S = 8
+    sim = Simulator(m, S, compiled=False)
+    rng = np.random.default_rng(2)
+    U = U_ACT * rng.uniform(0.5, 1.0, (12 * S, 4))
+    runs = {}
+    for n in (1, 3, 7, 12):
+        r = sim.run(n, u=U[:n * S])
+        X, Y = _accumulated(sim, n, m.x0, U[:n * S])
+        np.testing.assert_array_equal(r.x, X)
+        np.testing.assert_array_equal(r.y, Y)
+        runs[n] = r
+    for n in (1, 3, 7):
+        np.testing.assert_array_equal(runs[12].x[:n * S + 1], runs[n].x)
+    assert np.abs(runs[12].x[-1] - m.x0).max() > 0
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_step_advances_one_wingbeat_as_run_does(models, compiled):
+    """step() from each wingbeat's start state and start time t0 + (h S) k, with that
+    wingbeat's input, gives bitwise run()'s states (return value and beat_states) and outputs
+    (beat_outputs) of that wingbeat, compiled or interpreted."""
+    m = models["prescribed"]
+    S, n = 8, 3
+    sim = Simulator(m, S, compiled=compiled)
+    if compiled and not sim.compiled:
+        pytest.skip("no working C compiler here")
+    U = np.tile(m.u0, (n, 1))
+    U[:, m.input.index("amplitude_left")] *= [1.0, 1.1, 0.95]
+    t0 = 0.01
+    whole = sim.run(n, u=U, t0=t0)
+    h = 1.0 / (m.insect.kinematics.frequency * S)
+    x = whole.x[0]
+    for k in range(n):
+        x_end = sim.step(x, u=U[k], t0=t0 + h * S * k)
+        np.testing.assert_array_equal(x_end, whole.x[(k + 1) * S])
+        np.testing.assert_array_equal(sim.beat_states, whole.x[k * S:(k + 1) * S + 1])
+        np.testing.assert_array_equal(sim.beat_outputs, whole.y[k * S:(k + 1) * S])
+        x = x_end
+    # the returned state is the caller's; the views of the buffers are read-only
+    x_end[:] = 0.0
+    assert np.array_equal(sim.beat_states[-1], whole.x[-1])
+    with pytest.raises(ValueError, match="read-only"):
+        sim.beat_states[0, 0] = 1.0
+
+
+def test_step_input_held_or_per_step(models):
+    """With the actuator drive, step's u is one torque vector held over the wingbeat or one per
+    step (S, nu): the held vector and S copies of it give bitwise the same wingbeat; a torque on
+    every other step shows in the outputs step by step, and matches run() with the same
+    per-step input. Wrong shapes name the expected ones."""
+    m = models["actuator"]
+    S = 8
+    sim = Simulator(m, S, compiled=False)
+    held = sim.step(m.x0, u=U_ACT)
+    states = sim.beat_states.copy()
+    per_step = sim.step(m.x0, u=np.tile(U_ACT, (S, 1)))
+    np.testing.assert_array_equal(held, per_step)
+    np.testing.assert_array_equal(sim.beat_states, states)
+    U = np.zeros((S, 4))
+    U[::2] = U_ACT
+    x_end = sim.step(m.x0, u=U)
+    i = m.output.index("u_stroke_l")
+    np.testing.assert_array_equal(sim.beat_outputs[:, i], U[:, 0])
+    r = sim.run(1, u=U)
+    np.testing.assert_array_equal(x_end, r.x[-1])
+    assert not np.array_equal(x_end, held)
+    with pytest.raises(ValueError, match=re.escape("expected (4,) held or (8, 4) per step")):
+        sim.step(m.x0, u=np.zeros((S + 1, 4)))
+    with pytest.raises(ValueError, match=re.escape(f"x has shape (3,); expected ({m.nx},)")):
+        sim.step(np.zeros(3), u=U_ACT)
+    expected_p = f"p has shape (2,); expected ({m.param.size},)"
+    with pytest.raises(ValueError, match=re.escape(expected_p)):
+        sim.step(m.x0, u=U_ACT, p=np.zeros(2))
+
+
+# ----------------------------------------------------------------------------------------------
 # Divergence
 
 
@@ -242,6 +362,39 @@ def test_non_finite_state_is_reported(blowfly):
     assert int(found[2]) <= first_bad
     # saturated (the default), the same input is clipped to the limit and the run is fine
     Simulator(vs.FlightModel(blowfly, drive="actuator"), 40, compiled=False).run(5, u=u)
+
+
+def test_a_diverging_run_stops_at_the_first_check(blowfly, monkeypatch):
+    """The exploding run above, asked for 1000 wingbeats, stops after the first divergence check
+    instead of integrating garbage to the end: it evaluates CHECK_BEATS wingbeats, the error
+    counts the steps of the whole run asked for, and its result holds the run up to the first
+    bad step, bitwise the start of the unchecked run. step(check=True) raises the same way."""
+    m = vs.FlightModel(blowfly, drive="actuator", saturate=False)
+    sim = Simulator(m, 40, compiled=False)
+    u = np.full(4, 1.0)
+    evaluated = []
+    bind = integrators._bind_buffer
+
+    def counting_bind(*args):
+        buf, evaluate = bind(*args)
+        return buf, lambda: evaluated.append(1) or evaluate()
+
+    monkeypatch.setattr(integrators, "_bind_buffer", counting_bind)
+    with pytest.raises(SimulationError, match=r"\(step (\d+) of 40000\)") as e:
+        sim.run(1000, u=u)
+    assert len(evaluated) == Simulator.CHECK_BEATS < 1000
+    ref = sim.run(Simulator.CHECK_BEATS, u=u, check=False)
+    reached = e.value.result
+    k = reached.x.shape[0] - 1
+    assert k == int(re.search(r"step (\d+)", str(e.value))[1])
+    np.testing.assert_array_equal(reached.x, ref.x[:k + 1])
+    np.testing.assert_array_equal(reached.t, ref.t[:k + 1])
+    np.testing.assert_array_equal(reached.y, ref.y[:k])
+    assert not np.isfinite(reached.x[-1]).all() or np.cos(reached.s("pitch")[-1]) < 1e-3
+    assert np.isfinite(reached.x[:-1]).all()
+    with pytest.raises(SimulationError, match=r"\(step (\d+) of 40\)") as e1:
+        sim.step(m.x0, u=u, check=True)
+    np.testing.assert_array_equal(e1.value.result.x, reached.x)
 
 
 # ----------------------------------------------------------------------------------------------

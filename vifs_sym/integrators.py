@@ -2,10 +2,12 @@
 
 - `explicit_rk_step(dynamics, method)`: one step of an explicit Runge-Kutta method (RK4 default)
   as a Function (x, u, p, t, h) -> x_next, written as SX so it can be code-generated.
-- `Simulator`: whole runs. One wingbeat of `steps_per_beat` steps is a mapaccum of the step (the
-  outputs y are sampled at the start of every step); it is compiled to C once (cached on disk,
-  keyed by a hash of the generated source and the compiler command) and a run of n wingbeats is
-  a mapaccum of the compiled wingbeat, so a whole simulation is one call from Python.
+- `Simulator`: one wingbeat of `steps_per_beat` steps is a mapaccum of the step (the outputs y
+  are sampled at the start of every step); it is compiled to C once (cached on disk, keyed by a
+  hash of the generated source and the compiler command) and called from Python through a
+  Function buffer bound to NumPy memory (~1 us per call, against ~50 us of compute for the
+  blowfly at 40 steps): `step` advances one wingbeat (a closed loop), `run` loops over
+  wingbeats writing straight into the result arrays, so no Function is built per run length.
 - `compile_function(fn)`: C code generation, `cc -O3`, cache, `casadi.external`. Where no compiler
   works it warns once and returns the Function itself (CasADi's virtual machine): same numbers,
   slower.
@@ -22,7 +24,7 @@ import shutil
 import subprocess
 import tempfile
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import casadi as ca
@@ -39,7 +41,13 @@ TABLEAUS = {
 
 
 class SimulationError(RuntimeError):
-    """A simulation left the model's domain (non-finite state, Euler singularity)."""
+    """A simulation left the model's domain (non-finite state, Euler singularity).
+
+    `result`: the SimResult up to and including the first step outside the domain."""
+
+    def __init__(self, message: str, result: SimResult | None = None):
+        super().__init__(message)
+        self.result = result
 
 
 def explicit_rk_step(dynamics: ca.Function, method: str = "rk4") -> ca.Function:
@@ -173,8 +181,20 @@ class SimResult:
 class Simulator:
     """Fixed-step simulation of a FlightModel, compiled to C by default.
 
+    The unit of work is the compiled wingbeat `beat` (S steps), always called through a
+    Function buffer bound to NumPy memory (no conversion to DM per call):
+
+    - `step(x, u, p, t0)` advances one wingbeat, for a closed loop with a controller between
+      wingbeats; the wingbeat's states and outputs are left in `beat_states`, `beat_outputs`;
+    - `run(n_beats, ...)` loops over the same wingbeat, each writing straight into its rows of
+      the result arrays, and checks for divergence as it goes. Nothing is built per run length.
+
     outputs=False records only the states (the model outputs y are not evaluated), which is
     what a closed loop that needs only the state wants; runs are then about a third faster."""
+
+    # A checked run looks for divergence every CHECK_BEATS wingbeats: at most that many
+    # wingbeats of garbage are integrated, and the check costs ~1 % of the run.
+    CHECK_BEATS = 10
 
     def __init__(self, model, steps_per_beat: int = 40, method: str = "rk4",
                  compiled: bool = True, outputs: bool = True):
@@ -186,8 +206,14 @@ class Simulator:
         self.outputs = outputs
         step = explicit_rk_step(model.dynamics, method)
         x, u, p, t, h = step.sx_in()
-        y = ca.cse(model.y_function(x, u, p, t)) if outputs else ca.SX(0, 1)
-        one = ca.Function("vifs_step", [x, u, p, t, h], [step(x, u, p, t, h), y],
+        x_next = step(x, u, p, t, h)
+        if outputs:
+            # one CSE over the step and the outputs: y repeats the first stage's right-hand side
+            # (removes ~16 % of the operations; the values are bitwise the same)
+            x_next, y = ca.cse([x_next, model.y_function(x, u, p, t)])
+        else:
+            y = ca.SX(0, 1)
+        one = ca.Function("vifs_step", [x, u, p, t, h], [x_next, y],
                           ["x", "u", "p", "t", "h"], ["x_next", "y"])
         S = steps_per_beat
         # one wingbeat: S steps at t0 + k h; its inputs are per step (U) or per wingbeat (t0)
@@ -198,20 +224,84 @@ class Simulator:
         beat = ca.Function(f"vifs_beat_{model.drive}_{S}{'' if outputs else '_x'}",
                            [x0, U, pm, t0, hm], [X[:, -1], X, Y],
                            ["x0", "U", "p", "t0", "h"], ["x_end", "X", "Y"])
-        self.step = one
+        self.step_function = one
         self.beat = compile_function(beat) if compiled else beat
         self.compiled = compiled and self.beat is not beat
-        self._runs: dict[int, ca.Function] = {}
+        self._pitch = model.state.index("pitch")
+        self._frequency = model.param.index("frequency")
+        self._bind_step()
 
-    def _run_function(self, n_beats: int) -> ca.Function:
-        if n_beats not in self._runs:
-            self._runs[n_beats] = self.beat.mapaccum(f"vifs_run_{n_beats}", n_beats)
-        return self._runs[n_beats]
+    # ------------------------------------------------------------------------------------------
+    # one wingbeat at a time
+
+    def _bind_step(self) -> None:
+        """The buffers of step(), bound once. Row 0 of the state block is the wingbeat's input
+        x0 and rows 1..S receive its states, so the block reads like SimResult.x."""
+        m, S = self.model, self.steps_per_beat
+        self._beat_x = np.zeros((S + 1, m.nx))
+        self._beat_y = np.zeros((S, self.model.output.size if self.outputs else 0))
+        self._beat_u = np.zeros((S, m.nu))
+        self._beat_p = np.zeros(m.param.size)
+        self._beat_t0, self._beat_h, self._beat_end = np.zeros(1), np.zeros(1), np.zeros(m.nx)
+        self._beat_buffer, self._beat_eval = _bind_buffer(  # both: evaluate needs the buffer
+            self.beat, [self._beat_x[0], self._beat_u, self._beat_p, self._beat_t0, self._beat_h],
+            [self._beat_end, self._beat_x[1:], self._beat_y])
+        self.beat_states = _read_only(self._beat_x)
+        self.beat_outputs = _read_only(self._beat_y)
+
+    def step(self, x, u=None, p=None, t0: float = 0.0, check: bool = False) -> np.ndarray:
+        """Advance one wingbeat from state x at time t0; return the state at its end (a new
+        array).
+
+        u: one input vector held over the wingbeat (default u0), or one per step
+        (steps_per_beat, nu). After the call `beat_states` (S+1, nx) holds the states at the
+        wingbeat's step boundaries (row 0 is x) and `beat_outputs` (S, ny) the outputs at the
+        start of each step: read-only views of the buffers, overwritten by the next call (copy
+        what you keep). The numbers are bitwise those of run(): its wingbeat k starts at
+        t0 + (h S) k with h = 1 / (f S). check=True raises SimulationError like run() where the
+        wingbeat leaves the model's domain (a few microseconds more)."""
+        m = self.model
+        x = np.asarray(x, dtype=float)
+        if x.shape != (m.nx,):
+            raise ValueError(f"x has shape {x.shape}; expected ({m.nx},) ({m.state.names})")
+        self._beat_x[0] = x
+        if u is None:
+            self._beat_u[:] = m.u0
+        else:
+            u = np.asarray(u, dtype=float)
+            if u.shape != (m.nu,) and u.shape != self._beat_u.shape:
+                raise ValueError(f"u has shape {u.shape}; expected ({m.nu},) held or "
+                                 f"{self._beat_u.shape} per step")
+            self._beat_u[:] = u
+        if p is None:
+            self._beat_p[:] = m.p0
+        else:
+            p = np.asarray(p, dtype=float)
+            if p.shape != self._beat_p.shape:
+                raise ValueError(f"p has shape {p.shape}; expected ({m.param.size},)")
+            self._beat_p[:] = p
+        self._beat_t0[0] = t0
+        self._beat_h[0] = 1.0 / (self._beat_p[self._frequency] * self.steps_per_beat)
+        self._beat_eval()
+        if check:
+            bad = _first_bad(self._beat_x, self._pitch)
+            if bad is not None:
+                res = self._result(t0 + self._beat_h[0] * np.arange(self.steps_per_beat + 1),
+                                   self._beat_x, self._beat_y, self._beat_p[self._frequency])
+                _raise_diverged(res, bad, self.steps_per_beat)
+        return self._beat_end.copy()
+
+    # ------------------------------------------------------------------------------------------
+    # whole runs
 
     def run(self, n_beats: int, x0=None, u=None, p=None, t0: float = 0.0,
             check: bool = True) -> SimResult:
         """Simulate n_beats wingbeats. u: one input vector (held), one per wingbeat
-        (n_beats, nu) or one per step (n_beats * steps_per_beat, nu)."""
+        (n_beats, nu) or one per step (n_beats * steps_per_beat, nu).
+
+        check=True looks for divergence (non-finite state, pitch at +-90 deg) every
+        CHECK_BEATS wingbeats and stops there with SimulationError, whose `result` holds the
+        run up to the first step outside the domain."""
         m, S = self.model, self.steps_per_beat
         if n_beats < 1:
             raise ValueError(f"n_beats = {n_beats}; expected >= 1")
@@ -223,67 +313,111 @@ class Simulator:
         if p.size != m.param.size:
             raise ValueError(f"p has {p.size} entries; expected {m.param.size}")
         N = n_beats * S
-        if u.ndim == 1:
+        held = u.ndim == 1
+        if held:
             if u.size != m.nu:
                 raise ValueError(f"u has {u.size} entries; expected {m.nu} ({m.input.names})")
-            U = np.broadcast_to(u, (N, m.nu))
+            U = np.ascontiguousarray(np.broadcast_to(u, (S, m.nu)))  # bound once
         elif u.shape == (n_beats, m.nu):
             U = np.repeat(u, S, axis=0)
         elif u.shape == (N, m.nu):
-            U = u
+            U = np.ascontiguousarray(u)
         else:
             raise ValueError(f"u has shape {u.shape}; expected ({m.nu},), ({n_beats}, {m.nu}) "
                              f"per wingbeat or ({N}, {m.nu}) per step")
-        f = p[m.param.index("frequency")]
+        f = p[self._frequency]
         h = 1.0 / (f * S)
         T0 = t0 + h * S * np.arange(n_beats)
-        _, X, Y = _call_buffered(self._run_function(n_beats), [
-            x0[None, :], U, np.broadcast_to(p, (n_beats, p.size)), T0[:, None],
-            np.full((n_beats, 1), h)])
-        res = SimResult(t=t0 + h * np.arange(N + 1), x=np.vstack([x0[None, :], X]), y=Y,
-                        state=m.state, output=m.output, steps_per_beat=S, frequency=f)
-        if check:
-            check_result(res)
-        return res
+        nx, nu = m.nx, m.nu
+        X = np.empty((N + 1, nx))
+        X[0] = x0
+        Y = np.empty((N, self._beat_y.shape[1]))
+        ny = Y.shape[1]
+        # Wingbeat k reads its start state from row k S of X and writes rows k S + 1 .. (k+1) S:
+        # the rows of a C-order array are the columns of CasADi's column-major matrices.
+        buf, evaluate = _bind_buffer(self.beat, [X[0], U[:S], p, T0[:1], np.array([h])],
+                                     [np.empty(nx), X[1:S + 1], Y[:S]])
+        xs, ys, us, ts = (memoryview(a.reshape(-1)) for a in (X, Y, U, T0))
+        t = t0 + h * np.arange(N + 1)
+        checked = 0  # rows of X checked so far
+        for k in range(n_beats):
+            a, b = k * S, (k + 1) * S
+            if k:
+                buf.set_arg(0, xs[a * nx:(a + 1) * nx])
+                if not held:
+                    buf.set_arg(1, us[a * nu:b * nu])
+                buf.set_arg(3, ts[k:k + 1])
+                buf.set_res(1, xs[(a + 1) * nx:(b + 1) * nx])
+                buf.set_res(2, ys[a * ny:b * ny])
+            evaluate()
+            if check and ((k + 1) % self.CHECK_BEATS == 0 or k + 1 == n_beats):
+                bad = _first_bad(X[checked:b + 1], self._pitch)
+                if bad is not None:
+                    _raise_diverged(self._result(t, X, Y, f), checked + bad, N)
+                checked = b + 1
+        return self._result(t, X, Y, f)
+
+    def _result(self, t, x, y, frequency) -> SimResult:
+        m = self.model
+        return SimResult(t=t, x=x, y=y, state=m.state, output=m.output,
+                         steps_per_beat=self.steps_per_beat, frequency=frequency)
 
 
-def _call_buffered(fn: ca.Function, args: list[np.ndarray]) -> list[np.ndarray]:
-    """Evaluate fn on NumPy memory through Function.buffer(), without conversion to DM.
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
+def _bind_buffer(fn: ca.Function, args: list[np.ndarray], results: list[np.ndarray]):
+    """(FunctionBuffer, evaluate) of fn bound to NumPy memory, without conversion to DM.
 
     Each argument and result is given as its transpose in C order (rows = columns of the CasADi
-    matrix), which is CasADi's column-major layout: for a run, one row per step."""
-    buf, trigger = fn.buffer()
-    keep = []
-    for i, a in enumerate(args):
-        a = np.ascontiguousarray(a, dtype=float)
-        if a.size != fn.nnz_in(i):
-            raise ValueError(f"input {fn.name_in(i)} has {a.size} numbers; expected "
-                             f"{fn.nnz_in(i)}")
-        keep.append(a)
-        buf.set_arg(i, memoryview(a))
-    outs = []
-    for i in range(fn.n_out()):
-        r = np.zeros((fn.size2_out(i), fn.size1_out(i)))
-        outs.append(r)
-        buf.set_res(i, memoryview(r))
-    trigger()
-    return outs
+    matrix), which is CasADi's column-major layout: for a wingbeat, one row per step. The arrays
+    must be C-contiguous; the buffer keeps them alive (it holds raw pointers into them), and so
+    must the caller do for anything bound later with set_arg / set_res."""
+    buf, evaluate = fn.buffer()
+    buf.bound_arrays = (args, results)
+    for bind, arrays, size, name in ((buf.set_arg, args, fn.nnz_in, fn.name_in),
+                                     (buf.set_res, results, fn.nnz_out, fn.name_out)):
+        for i, a in enumerate(arrays):
+            if a.size != size(i) or a.dtype != float or not a.flags.c_contiguous:
+                raise ValueError(f"{name(i)} of {fn.name()}: {a.size} numbers ({a.dtype}); "
+                                 f"expected {size(i)} contiguous floats")
+            bind(i, memoryview(a.reshape(-1)))
+    return buf, evaluate
+
+
+def _first_bad(x: np.ndarray, pitch: int) -> int | None:
+    """The first row of the states x (rows = time) outside the model's domain, or None."""
+    # cos(pitch) < 1e-3: at or past +-90 deg, even between two samples. The common case first
+    # (a quarter of the cost of the row search below, which runs only where something is wrong)
+    if np.isfinite(x).all() and np.cos(x[:, pitch]).min() >= 1e-3:
+        return None
+    with np.errstate(invalid="ignore"):  # cos(+-inf) is nan; the row is non-finite anyway
+        bad = ~np.all(np.isfinite(x), axis=1) | (np.cos(x[:, pitch]) < 1e-3)
+    return int(np.argmax(bad)) if bad.any() else None
+
+
+def _raise_diverged(res: SimResult, k: int, n_steps: int) -> None:
+    """SimulationError for the first bad step k of a run of n_steps steps, carrying the run up
+    to and including step k."""
+    last = res.state.to_dict(res.x[max(k - 1, 0)])
+    pitch = res.x[k, res.state.index("pitch")]
+    what = ("the state became non-finite" if not np.all(np.isfinite(res.x[k]))
+            else f"pitch reached {np.degrees(pitch):.1f} deg, where ZYX Euler angles are "
+                 "singular")
+    shown = ", ".join(f"{n}={last[n]:.3g}" for n in
+                      ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz"))
+    reached = replace(res, t=res.t[:k + 1].copy(), x=res.x[:k + 1].copy(),
+                      y=res.y[:k].copy(), meta={**res.meta, "diverged_at_step": k})
+    raise SimulationError(
+        f"simulation diverged at t = {res.t[k]:.5f} s (step {k} of {n_steps}): {what}; "
+        f"last good state: {shown}", result=reached)
 
 
 def check_result(res: SimResult) -> None:
     """Raise SimulationError where the run left the model's domain, saying what it reached."""
-    bad = ~np.all(np.isfinite(res.x), axis=1)
-    pitch = res.x[:, res.state.index("pitch")]
-    bad |= np.cos(pitch) < 1e-3  # at or past +-90 deg, even between two samples
-    if bad.any():
-        k = int(np.argmax(bad))
-        last = res.state.to_dict(res.x[max(k - 1, 0)])
-        what = ("the state became non-finite" if not np.all(np.isfinite(res.x[k]))
-                else f"pitch reached {np.degrees(pitch[k]):.1f} deg, where ZYX Euler angles are "
-                     "singular")
-        shown = ", ".join(f"{n}={last[n]:.3g}" for n in
-                          ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz"))
-        raise SimulationError(
-            f"simulation diverged at t = {res.t[k]:.5f} s (step {k} of {len(res.t) - 1}): {what}; "
-            f"last good state: {shown}"
-        )
+    bad = _first_bad(res.x, res.state.index("pitch"))
+    if bad is not None:
+        _raise_diverged(res, bad, len(res.t) - 1)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+import tomllib
 
 import pytest
 
@@ -200,3 +201,39 @@ def test_to_dict_round_trip(blowfly):
         assert getattr(again, section) == getattr(blowfly, section), section
     # a second round trip is the identity on the dictionary too
     assert vs.Insect.from_dict(again.to_dict()).to_dict() == again.to_dict()
+
+
+def test_unreadable_or_misshapen_files_are_parameter_errors(tmp_path):
+    """What a user can get wrong about the file itself is a ParameterError with one message
+    (the CLI's exit 2), never an OSError or a stray exception from inside the loader."""
+    with pytest.raises(ParameterError, match="cannot read"):
+        vs.Insect.from_toml(tmp_path)  # a directory
+    with pytest.raises(ParameterError, match="empty name"):
+        vs.Insect.load("  ")
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\xff\xfe\x00[wing]")
+    with pytest.raises(ParameterError, match="not UTF-8"):
+        vs.Insect.from_toml(binary)
+    assert "meta = 3" in _load_error(tmp_path, "meta = 3\n" + BLOWFLY_TEXT.replace(
+        "[meta]", "[meta_unused]"))
+    no_table = re.sub(r"^\[limits\]$", "", BLOWFLY_TEXT, flags=re.M)
+    no_table = re.sub(r"^(stroke_max_deg|rotation_max_deg) = .*$", "", no_table, flags=re.M)
+    msg = _load_error(tmp_path, "limits = 3\n" + no_table)
+    assert "limits = 3" in msg and "[limits]" in msg
+
+
+def test_unrealisable_thorax_refused_by_every_loader(tmp_path, blowfly):
+    """The preset documents that Q = 3 in air caps the blowfly's stroke reach at 136 deg: a
+    file, a dictionary and replace() with 137 deg are all refused, naming the origin and the
+    two fields; 135 deg loads."""
+    text = _edit(BLOWFLY_TEXT, "actuator", "stroke_reach_deg", "137.0")
+    msgs = [_load_error(tmp_path, text), _load_error(tmp_path, text, loader=vs.Insect.load)]
+    with pytest.raises(ParameterError) as e:
+        vs.Insect.from_dict(tomllib.loads(text), where="my dict")
+    msgs.append(str(e.value))
+    assert msgs[0].startswith("user.toml: ") and msgs[2].startswith("my dict: ")
+    for msg in msgs:
+        assert "actuator.quality_factor = 3" in msg and "stroke_reach_deg = 137" in msg
+    path = tmp_path / "ok.toml"
+    path.write_text(_edit(BLOWFLY_TEXT, "actuator", "stroke_reach_deg", "135.0"))
+    assert vs.Insect.from_toml(path).actuator.stroke_reach == pytest.approx(math.radians(135))

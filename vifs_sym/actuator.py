@@ -25,18 +25,21 @@ quantities of the preset (f0, Q, u_max, the strokes that u_max reaches, the coup
    at f0 and their ratio Q exactly.
 
 The nonlinear term f(beta) of Eq. 19 is not modelled (the text drops it for Eq. 20 too).
+
+Steps 1-3 give numbers per axis that vifs_sym.params computes (`thorax_design`), so that loading
+a vehicle already refuses a thorax that cannot exist; this module turns them into the matrices
+and the model.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from .aero import lift_drag_coefficients
-from .params import Insect, ParameterError
+from .params import Insect, require_realisable_thorax, thorax_design
+from .params import damping_for_peak as damping_for_peak  # step 1, kept importable from here
 
 
 @dataclass(frozen=True)
@@ -52,44 +55,20 @@ class ThoraxMatrices:
     aero_load: bool
 
 
-def damping_for_peak(Q: float) -> tuple[float, float]:
-    """(zeta, w_n / w_peak) of a second-order system whose peak is Q times its static gain."""
-    if Q <= 1.0:
-        raise ParameterError(f"actuator.quality_factor = {Q} has no resonant peak; expected > 1")
-    zeta = math.sqrt((1.0 - math.sqrt(1.0 - 1.0 / Q**2)) / 2.0)
-    return zeta, 1.0 / math.sqrt(1.0 - 2.0 * zeta**2)
-
-
 def thorax_matrices(ins: Insect, aero_load: bool = True) -> ThoraxMatrices:
-    act, wing = ins.actuator, ins.wing
-    Q, u_max = act.quality_factor, act.torque_limit
-    w0 = 2 * math.pi * act.resonance_freq
-    zeta, ratio = damping_for_peak(Q)
-    wn = w0 * ratio
-    k = np.array([2 * Q * u_max / act.stroke_reach, 2 * Q * u_max / act.rotation_reach])
-    J = k / wn**2
-    b = 2 * zeta * wn * J
-    _, c_d = lift_drag_coefficients(ca.DM(ins.kinematics.aoa_mid), ins.aero.coefficients)
-    k_a = 0.5 * ins.environment.air_density * wing.area * float(c_d) * (wing.r2 * wing.length) ** 3
-    b_aero = 8 / (3 * math.pi) * k_a * w0 * act.stroke_reach / 2
+    """M0, B0, K0, T0 of Eq. 20. With aero_load the stroke axis's structural damping is what Q
+    leaves after the drag; a thorax where nothing is left raises ParameterError."""
+    d = thorax_design(ins)
+    b = np.array(d.damping)
     b_struct = b.copy()
     if aero_load:
-        b_struct[0] = b[0] - b_aero
-        if b_struct[0] <= 0:
-            # b ~ 1/reach and b_aero ~ reach: they are equal at the largest feasible reach
-            reach_max = math.degrees(act.stroke_reach) * math.sqrt(b[0] / b_aero)
-            raise ParameterError(
-                f"actuator.quality_factor = {Q:g} with stroke_reach_deg = "
-                f"{math.degrees(act.stroke_reach):g} cannot be met: the aerodynamic damping alone "
-                f"({b_aero:.3g} N m s) exceeds the total damping {b[0]:.3g} N m s that Q allows; "
-                f"expected stroke_reach_deg below {reach_max:.1f} for this wing, or a larger "
-                "quality_factor"
-            )
-    c = act.coupling
+        require_realisable_thorax(ins, d)
+        b_struct[0] = b[0] - d.aero_damping
+    c = ins.actuator.coupling
     return ThoraxMatrices(
-        M0=np.diag(J), B0=np.diag(b_struct), K0=np.diag(k), T0=np.array([[1.0, c], [c, 1.0]]),
-        B_total=np.diag(b), zeta=zeta, natural_frequency=wn, aero_damping=b_aero,
-        aero_load=aero_load,
+        M0=np.diag(d.inertia), B0=np.diag(b_struct), K0=np.diag(d.stiffness),
+        T0=np.array([[1.0, c], [c, 1.0]]), B_total=np.diag(b), zeta=d.zeta,
+        natural_frequency=d.natural_frequency, aero_damping=d.aero_damping, aero_load=aero_load,
     )
 
 

@@ -8,6 +8,11 @@ Every TOML key is declared once in `_SCHEMA` with its unit, its SI scale factor 
 range, so that a bad value is refused with one message naming the field, the value and what was
 expected, and `Insect.replace("wing.length_mm", 12)` (the CLI's `--set`) goes through the same
 check.
+
+The thorax's second-order design (`thorax_design`: stiffness, inertia and damping of each axis
+from f0, Q, the torque limit and the reaches) is computed here rather than in actuator.py,
+because loading a vehicle refuses a thorax that cannot exist, and actuator.py, which turns the
+design into the model's matrices, imports this module (so this one cannot import it back).
 """
 
 from __future__ import annotations
@@ -17,6 +22,10 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+
+import casadi as ca
+
+from .aero import lift_drag_coefficients
 
 SPECIES_DIR = Path(__file__).parent / "species"
 
@@ -228,8 +237,11 @@ class Insect:
         return Insect.from_toml(path)
 
     @staticmethod
-    def load(name_or_path: str) -> Insect:
+    def load(name_or_path: str | Path) -> Insect:
         """A preset name, or the path of a TOML file of the same form."""
+        if not str(name_or_path).strip():
+            raise ParameterError("species: empty name; expected a preset name "
+                                 f"({', '.join(list_presets())}) or a TOML file")
         p = Path(name_or_path)
         if p.suffix == ".toml" or p.exists():
             return Insect.from_toml(p)
@@ -239,9 +251,14 @@ class Insect:
     def from_toml(path: str | Path) -> Insect:
         path = Path(path)
         try:
-            data = tomllib.loads(path.read_text())
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise ParameterError(f"species: file {str(path)!r} not found") from None
+        except OSError as e:  # a directory, no permission, ...
+            raise ParameterError(f"species: cannot read {str(path)!r}: {e.strerror}; expected "
+                                 "a readable TOML file") from None
+        except UnicodeDecodeError:
+            raise ParameterError(f"{path.name}: not UTF-8 text; expected a TOML file") from None
         except tomllib.TOMLDecodeError as e:
             raise ParameterError(f"{path.name}: not valid TOML: {e}") from None
         return Insect.from_dict(data, source=str(path))
@@ -252,6 +269,9 @@ class Insect:
         if where is None:
             where = Path(source).name if source else "preset"
         meta = data.get("meta", {})
+        if not isinstance(meta, dict):
+            raise ParameterError(f"{where}: meta = {meta!r}; expected a section [meta] with "
+                                 "name and description")
         for section in data:
             if section != "meta" and section not in _SECTIONS:
                 raise ParameterError(
@@ -261,8 +281,11 @@ class Insect:
         parts = {}
         for section in _SECTIONS:
             table = data.get(section)
-            if not isinstance(table, dict):
+            if table is None:
                 raise ParameterError(f"{where}: missing section [{section}]")
+            if not isinstance(table, dict):
+                raise ParameterError(f"{where}: {section} = {table!r}; expected a section "
+                                     f"[{section}] of keys")
             fields = [f for f in _SCHEMA if f.section == section]
             known = {f.key for f in fields}
             for key in table:
@@ -377,10 +400,71 @@ def _check_consistency(ins: Insect, where: str) -> None:
             f"limits.stroke_max_deg = {ins.limits.stroke_max / DEG:g}; expected a nominal stroke "
             "inside the mechanical range"
         )
-    # The thorax must be realisable: Q in air caps the stroke that the torque limit can reach.
-    from .actuator import thorax_matrices  # actuator imports this module
-
     try:
-        thorax_matrices(ins)
+        require_realisable_thorax(ins)
     except ParameterError as e:
         raise ParameterError(f"{where}: {e}") from None
+
+
+# ----------------------------------------------------------------------------------------------
+# The thorax of one wing as a second-order system per axis (derivation: actuator.py, steps 1-3)
+
+
+@dataclass(frozen=True)
+class ThoraxDesign:
+    """Each axis i (stroke, rotation) as G_ii(s) = 1 / (J_i s^2 + b_i s + k_i), SI. damping is
+    all the damping that Q allows in air; aero_damping is the part of the stroke axis's that the
+    quasi-steady drag moment stands for (its describing function at the stroke reach and f0)."""
+
+    zeta: float
+    natural_frequency: float  # rad/s
+    stiffness: tuple[float, float]  # k_i, N m / rad
+    inertia: tuple[float, float]  # J_i, kg m^2
+    damping: tuple[float, float]  # b_i, N m s
+    aero_damping: float  # N m s
+
+
+def damping_for_peak(Q: float) -> tuple[float, float]:
+    """(zeta, w_n / w_peak) of a second-order system whose peak is Q times its static gain."""
+    if Q <= 1.0:
+        raise ParameterError(f"actuator.quality_factor = {Q} has no resonant peak; expected > 1")
+    zeta = math.sqrt((1.0 - math.sqrt(1.0 - 1.0 / Q**2)) / 2.0)
+    return zeta, 1.0 / math.sqrt(1.0 - 2.0 * zeta**2)
+
+
+def thorax_design(ins: Insect) -> ThoraxDesign:
+    """Steps 1-3 of actuator.py: the peak of |G_ii| at f0 is Q times its static gain, the torque
+    limit drives each axis through its reach at resonance, and the drag moment's describing
+    function at the stroke reach is the aerodynamic share of the stroke axis's damping."""
+    act, wing = ins.actuator, ins.wing
+    Q, u_max = act.quality_factor, act.torque_limit
+    w0 = 2 * math.pi * act.resonance_freq
+    zeta, ratio = damping_for_peak(Q)
+    wn = w0 * ratio
+    k = [2 * Q * u_max / act.stroke_reach, 2 * Q * u_max / act.rotation_reach]
+    J = [ki / wn**2 for ki in k]
+    b = [2 * zeta * wn * Ji for Ji in J]
+    _, c_d = lift_drag_coefficients(ca.DM(ins.kinematics.aoa_mid), ins.aero.coefficients)
+    k_a = 0.5 * ins.environment.air_density * wing.area * float(c_d) * (wing.r2 * wing.length) ** 3
+    b_aero = 8 / (3 * math.pi) * k_a * w0 * act.stroke_reach / 2
+    return ThoraxDesign(zeta=zeta, natural_frequency=wn, stiffness=tuple(k), inertia=tuple(J),
+                        damping=tuple(b), aero_damping=b_aero)
+
+
+def require_realisable_thorax(ins: Insect, design: ThoraxDesign | None = None) -> None:
+    """Q in air caps the stroke that the torque limit can reach: the drag alone must leave the
+    stroke axis some structural damping. Raises ParameterError naming the fields."""
+    d = thorax_design(ins) if design is None else design
+    b, b_aero = d.damping[0], d.aero_damping
+    if b - b_aero > 0:
+        return
+    act = ins.actuator
+    # b ~ 1/reach and b_aero ~ reach: they are equal at the largest feasible reach
+    reach_max = math.degrees(act.stroke_reach) * math.sqrt(b / b_aero)
+    raise ParameterError(
+        f"actuator.quality_factor = {act.quality_factor:g} with stroke_reach_deg = "
+        f"{math.degrees(act.stroke_reach):g} cannot be met: the aerodynamic damping alone "
+        f"({b_aero:.3g} N m s) exceeds the total damping {b:.3g} N m s that Q allows; "
+        f"expected stroke_reach_deg below {reach_max:.1f} for this wing, or a larger "
+        "quality_factor"
+    )

@@ -1,22 +1,37 @@
-"""The optimal hovering wingbeat study for people: a text report and a figure.
+"""The optimal hovering wingbeat study: the free optimum beside the best kinematics-family trim
+and the preset's hover trim, its refinement, a text report and a figure.
 
-`run_wingbeat_study(insect, objective, n_intervals, ...)` runs ocp.wingbeat.run_wingbeat_study
-with the preset's hover trim (ocp.trim.hover_trim: the kinematics closest to the nominal
-that balance the vehicle) as a third wingbeat, measured by the same simulations; `format_wingbeat`
-turns the WingbeatReport into text, `wingbeat_figure` draws the free optimum beside the best
-kinematics-family trim over one wingbeat (Agg canvas, like analysis.plots). Every number shown
-under "measured by simulation" comes from re-simulating the optimum, not from the NLP.
+`run_wingbeat_study(insect, objective, n_intervals, ...)` solves the free-motion problem
+(ocp.wingbeat), the kinematics-family problem (ocp.wingbeat_kinematic) and measures the hover
+trim (ocp.trim.hover_trim: the kinematics closest to the nominal that balance the vehicle) by
+the same simulations (ocp.wingbeat_verify); with refine, it solves the free problem again at
+twice the intervals (`refinement_study`). `format_wingbeat` turns the WingbeatReport into text,
+`wingbeat_figure` draws the free optimum beside the best kinematics-family trim over one
+wingbeat (Agg canvas, like analysis.plots). Every number shown under "measured by simulation"
+comes from re-simulating the optimum, not from the NLP.
 """
 
 from __future__ import annotations
 
 import math
+import time
+from dataclasses import dataclass
 
 import numpy as np
 from matplotlib.figure import Figure
 
 import vifs_sym as vs
-from ocp import wingbeat as wb
+from ocp.wingbeat import WingbeatProblem, WingbeatSolution
+from ocp.wingbeat_hover import (
+    BESIDES_LIFT,
+    ROTATION_ANGLES,
+    STROKE_ANGLES,
+    WRENCH,
+    check_objective,
+)
+from ocp.wingbeat_kinematic import KinematicProblem, KinematicSolution
+from ocp.wingbeat_verify import Verification, measure_kinematics, verify_free, verify_kinematic
+from vifs_sym.kinematics import kinematics_layout
 
 from .plots import _figure
 
@@ -28,38 +43,191 @@ OBJECTIVE_TEXT = {
 }
 
 
+@dataclass
+class Refinement:
+    n_intervals: tuple[int, int]
+    cost: tuple[float, float]
+    positive_power: tuple[float, float]  # W, simulated
+    measured: tuple[float, float]  # the objective's quantity, simulated
+    max_stroke_difference: float  # rad, over the wingbeat (both wings)
+    max_rotation_difference: float  # rad
+    iterations: tuple[int, int]
+    wall_s: tuple[float, float]
+
+    @property
+    def cost_change(self) -> float:
+        return (self.cost[1] - self.cost[0]) / abs(self.cost[0])
+
+    @property
+    def measured_change(self) -> float:
+        return (self.measured[1] - self.measured[0]) / abs(self.measured[0])
+
+    def to_dict(self) -> dict:
+        return {"n_intervals": list(self.n_intervals), "cost": list(self.cost),
+                "cost_change_fraction": self.cost_change,
+                "positive_power_W": list(self.positive_power),
+                "measured_objective": list(self.measured),
+                "measured_change_fraction": self.measured_change,
+                "max_stroke_difference_deg": math.degrees(self.max_stroke_difference),
+                "max_rotation_difference_deg": math.degrees(self.max_rotation_difference),
+                "iterations": list(self.iterations), "wall_s": list(self.wall_s)}
+
+
+def refinement_study(sol: WingbeatSolution, n_beats: int = 2, steps_per_interval: int = 4,
+                     interpolated_guess: bool = False) -> tuple[Refinement, WingbeatSolution]:
+    """Solve again with twice the intervals, verify both by simulation, and compare costs,
+    simulated objective and the wing trajectories. The fine problem starts from the same
+    nominal-kinematics guess as the coarse one: started from the coarse optimum interpolated
+    (interpolated_guess), IPOPT's default barrier start pushes the iterates away from it and
+    may end in a neighbouring local optimum (blowfly, positive power, N = 40 -> 80: cost
+    1e-4 higher, stroke 2.3 deg away), which would measure IPOPT rather than the refinement."""
+    p = sol.problem
+    fine_p = WingbeatProblem(p.insect, p.objective, 2 * p.N, p.degree, p.scheme, p.symmetric)
+    fine = fine_p.solve(fine_p.guess_from_solution(sol) if interpolated_guess else None)
+    for s in (sol, fine):
+        if s.verification is None:
+            verify_free(s, n_beats, steps_per_interval)
+    phase = np.linspace(0, 1, 8 * fine_p.N, endpoint=False)
+    ds = np.abs(p.wing_states_at(sol, phase) - fine_p.wing_states_at(fine, phase))
+    return Refinement(
+        n_intervals=(p.N, fine_p.N), cost=(sol.cost, fine.cost),
+        positive_power=(sol.verification.positive_power, fine.verification.positive_power),
+        measured=(sol.verification.measure(p.objective), fine.verification.measure(p.objective)),
+        max_stroke_difference=float(p.wings.get(ds, STROKE_ANGLES).max()),
+        max_rotation_difference=float(p.wings.get(ds, ROTATION_ANGLES).max()),
+        iterations=(sol.stats["iterations"], fine.stats["iterations"]),
+        wall_s=(sol.stats["total_s"], fine.stats["total_s"])), fine
+
+
+@dataclass
+class WingbeatReport:
+    """The study of one vehicle and objective: the free optimum, the best kinematics-family
+    trim, optionally a reference trim (the hover trim) measured the same way, the refinement,
+    and the solve times."""
+
+    insect: str
+    objective: str
+    weight: float
+    mass: float
+    torque_limit: float
+    free: WingbeatSolution
+    kinematic: KinematicSolution
+    refinement: Refinement | None
+    timings: dict
+    reference: dict | None = None  # {"name", "u", "x_body", "prescribed", "replay"}
+
+    @property
+    def savings(self) -> float:
+        """1 - free / kinematic of the objective's quantity, both measured by the same
+        simulation (the actuator replay; > 0: the free motion needs less)."""
+        ref = self.kinematic.actuator_replay or self.kinematic.verification
+        return 1.0 - self.free.verification.measure(self.objective) / ref.measure(self.objective)
+
+    @property
+    def positive_power_savings(self) -> float:
+        """The same for the mean positive actuator power, whatever the objective."""
+        ref = self.kinematic.actuator_replay or self.kinematic.verification
+        return 1.0 - self.free.verification.positive_power / ref.positive_power
+
+    def to_dict(self) -> dict:
+        ref = None
+        if self.reference is not None:
+            r = self.reference
+            ref = {"name": r["name"], "kinematics": kinematics_layout().to_dict(r["u"]),
+                   "x_body": list(map(float, r["x_body"])),
+                   "prescribed": r["prescribed"].to_dict(),
+                   "replay": None if r["replay"] is None else r["replay"].to_dict()}
+        return {"insect": self.insect, "objective": self.objective, "weight_N": self.weight,
+                "mass_kg": self.mass, "torque_limit_N_m": self.torque_limit,
+                "savings_fraction": self.savings,
+                "positive_power_savings_fraction": self.positive_power_savings,
+                "free": self.free.to_dict(), "kinematic": self.kinematic.to_dict(),
+                "reference": ref,
+                "refinement": None if self.refinement is None else self.refinement.to_dict(),
+                "timings": self.timings}
+
+
+def _hover_trim_reference(insect: vs.Insect):
+    """("hover trim", kinematics, body state) of the preset's hover trim, or None when the
+    vehicle has none (the free problem then says why it cannot hover)."""
+    from ocp.trim import TrimError, hover_trim
+
+    try:
+        tr = hover_trim(insect)
+    except TrimError:
+        return None
+    return "hover trim", tr.u, tr.x
+
+
 def run_wingbeat_study(insect: vs.Insect, objective: str = "positive_power",
-                       n_intervals: int = 40, with_trim: bool = True,
-                       **options) -> wb.WingbeatReport:
-    """ocp.wingbeat.run_wingbeat_study, with the hover trim as the reference wingbeat (skipped,
-    not fatal, when the vehicle has no trim: the free problem then says why)."""
-    reference = None
-    if with_trim:
-        from ocp.trim import TrimError, hover_trim
+                       n_intervals: int = 40, with_trim: bool = True, degree: int = 3,
+                       scheme: str = "radau", symmetric: bool = False, shapes: bool = False,
+                       refine: bool = True, n_beats: int = 3, steps_per_interval: int = 4,
+                       measure_warm: bool = True) -> WingbeatReport:
+    """The optimal free hovering wingbeat and the best kinematics-family trim, both verified
+    by simulation; with_trim, the hover trim measured beside them (skipped, not fatal, when
+    the vehicle has no trim); with refine, the free optimum again at 2 n_intervals; with
+    measure_warm, a warm-started re-solve of the free problem for a 1 % heavier vehicle (for
+    its timing)."""
+    check_objective(objective)
+    reference = _hover_trim_reference(insect) if with_trim else None
+    timings = {}
+    t0 = time.perf_counter()
+    prob = WingbeatProblem(insect, objective, n_intervals, degree, scheme, symmetric)
+    free = prob.solve()
+    timings["free_cold_s"] = time.perf_counter() - t0
+    timings["free_cold_solve_s"] = free.stats["wall_s"]
+    timings["free_cold_iterations"] = free.stats["iterations"]
+    if measure_warm:
+        t1 = time.perf_counter()
+        heavier = insect.replace("body.mass_mg", insect.body.mass * 1e6 * 1.01)
+        hp = WingbeatProblem(heavier, objective, n_intervals, degree, scheme, symmetric)
+        warm = hp.solve(warm=free)
+        timings["free_warm_s"] = time.perf_counter() - t1
+        timings["free_warm_solve_s"] = warm.stats["wall_s"]
+        timings["free_warm_iterations"] = warm.stats["iterations"]
+        timings["free_warm_request"] = "the same vehicle 1 % heavier, from the optimum"
+    t1 = time.perf_counter()
+    verify_free(free, n_beats, steps_per_interval)
+    timings["free_verification_s"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    kin = KinematicProblem(insect, objective, shapes=shapes).solve()
+    timings["kinematic_s"] = time.perf_counter() - t1
+    timings["kinematic_iterations"] = kin.stats["iterations"]
+    S = n_intervals * steps_per_interval
+    verify_kinematic(kin, steps_per_beat=S, n_beats=n_beats)
+    ref = None
+    if reference is not None:
+        name, u_ref, x_ref = reference
+        presc, rep = measure_kinematics(insect, u_ref, x_ref, S, True, n_beats)
+        ref = {"name": name, "u": np.asarray(u_ref, float), "x_body": np.asarray(x_ref, float),
+               "prescribed": presc, "replay": rep}
+    refinement = None
+    if refine:
+        t1 = time.perf_counter()
+        refinement, _ = refinement_study(free, min(n_beats, 2), steps_per_interval)
+        timings["refinement_s"] = time.perf_counter() - t1
+    timings["total_s"] = time.perf_counter() - t0
+    return WingbeatReport(insect=insect.name, objective=objective, weight=insect.weight,
+                          mass=insect.body.mass, torque_limit=insect.actuator.torque_limit,
+                          free=free, kinematic=kin, refinement=refinement, timings=timings,
+                          reference=ref)
 
-        try:
-            tr = hover_trim(insect)
-            reference = ("hover trim", tr.u, tr.x)
-        except TrimError:
-            reference = None
-    return wb.run_wingbeat_study(insect, objective, n_intervals, reference=reference,
-                                 **options)
 
-
-def _measure_text(objective: str, v: wb.Verification) -> str:
+def _measure_text(objective: str, v: Verification) -> str:
     if objective == "input_energy":
         return f"{v.input_energy:.4g}"
     return f"{v.measure(objective) * 1e3:.4g} mW"
 
 
-def _active_text(sol: wb.WingbeatSolution) -> str:
+def _active_text(sol: WingbeatSolution) -> str:
     at = {c: f for c, f in sol.torque_active.items() if f > 0}
     if not at:
         return f"no (peak {np.abs(sol.u).max() / sol.torque_limit:.1%} of the limit)"
     return "yes: " + ", ".join(f"u_{c} {f:.0%} of the wingbeat" for c, f in at.items())
 
 
-def format_wingbeat(report: wb.WingbeatReport) -> str:
+def format_wingbeat(report: WingbeatReport) -> str:
     """The report as text: powers and savings, torque-limit activity, how the motion differs,
     verification errors, refinement and solve times."""
     fr, kn = report.free, report.kinematic
@@ -99,7 +267,7 @@ def format_wingbeat(report: wb.WingbeatReport) -> str:
     row("peak |u| / limit", lambda v: f"{v.peak_torque / v.torque_limit:.4f}")
     row("mean vertical force / weight - 1", lambda v: f"{v.lift_error:+.2e}")
     row("max |other mean force, torque| (*)",
-        lambda v: f"{np.max(np.abs(np.delete(v.mean_wrench, 2))):.2e}")
+        lambda v: f"{np.max(np.abs(WRENCH.get(v.mean_wrench, BESIDES_LIFT))):.2e}")
     row("periodicity error after 1 beat (deg)",
         lambda v: "-" if v.periodicity_error is None else
         f"{math.degrees(v.periodicity_error):.2e}")
@@ -156,7 +324,7 @@ def format_wingbeat(report: wb.WingbeatReport) -> str:
     return "\n".join(lines)
 
 
-def wingbeat_figure(report: wb.WingbeatReport) -> Figure:
+def wingbeat_figure(report: WingbeatReport) -> Figure:
     """One wingbeat of the free optimum (solid) beside the kinematic optimum (dashed), left
     wing, from the verification simulations: stroke, rotation, angle of attack, actuator inputs
     (with the torque limit) and lift and drag."""

@@ -1,4 +1,5 @@
-"""The optimal hovering wingbeat (ocp.wingbeat) and its report (analysis.wingbeat_report).
+"""The optimal hovering wingbeat (ocp.wingbeat: free motion, ocp.wingbeat_kinematic: the kinematics
+family, ocp.wingbeat_verify: re-simulation) and its study and report (analysis.wingbeat_report).
 
 Independent checks: every optimum is replayed in the compiled RK4 Simulator (a different
 discretisation from the collocation) and must hover there (mean lift = weight, other wrench
@@ -22,8 +23,11 @@ import pytest
 
 import vifs_sym as vs
 from analysis.wingbeat_report import format_wingbeat, run_wingbeat_study, wingbeat_figure
-from ocp import wingbeat as wb
 from ocp.collocation import OCPError
+from ocp.wingbeat import WingbeatProblem
+from ocp.wingbeat_hover import WRENCH, WingbeatInfeasible
+from ocp.wingbeat_kinematic import KinematicProblem
+from ocp.wingbeat_verify import Verification, measure_kinematics, verify_free, verify_kinematic
 from vifs_sym.integrators import Simulator
 
 # Discretisation error allowed between the collocation (40 intervals, Radau 3) and the RK4
@@ -33,6 +37,8 @@ from vifs_sym.integrators import Simulator
 LIFT_TOL = 5e-3
 WRENCH_TOL = 5e-3
 PERIODIC_TOL = 1e-2  # rad (rates / 2 pi f)
+ANGLES = ["stroke_l", "rotation_l", "stroke_r", "rotation_r"]  # the thorax's q, per wing
+RATES = ["stroke_rate_l", "rotation_rate_l", "stroke_rate_r", "rotation_rate_r"]
 
 
 @pytest.fixture(scope="module")
@@ -43,14 +49,14 @@ def report(blowfly):
 @pytest.fixture(scope="module")
 def kin_shapes(blowfly):
     """The best wingbeat of the kinematics family with the stroke and rotation shapes free too."""
-    k = wb.KinematicProblem(blowfly, "positive_power", shapes=True).solve()
-    wb.verify_kinematic(k, steps_per_beat=160)
+    k = KinematicProblem(blowfly, "positive_power", shapes=True).solve()
+    verify_kinematic(k, steps_per_beat=160)
     return k
 
 
-def _assert_hovers(v: wb.Verification):
+def _assert_hovers(v: Verification):
     assert abs(v.lift_error) < LIFT_TOL, v.mean_wrench
-    others = np.delete(v.mean_wrench, 2)
+    others = WRENCH.get(v.mean_wrench, ["force_x", "force_y", "torque_x", "torque_y", "torque_z"])
     assert np.max(np.abs(others)) < WRENCH_TOL, v.mean_wrench
     if v.periodicity_error is not None:
         assert v.periodicity_error < PERIODIC_TOL
@@ -65,7 +71,7 @@ def test_free_optimum_hovers_when_its_inputs_are_replayed(report, blowfly):
     mechanical range and the simulated positive power matches the NLP's to 0.1 %."""
     v = report.free.verification
     _assert_hovers(v)
-    assert abs(v.mean_wrench_last[2] - 1) < LIFT_TOL
+    assert abs(WRENCH.get(v.mean_wrench_last, "force_z") - 1) < LIFT_TOL
     stroke = np.r_[v.traces["stroke_l"], v.traces["stroke_r"]]
     assert np.abs(stroke).max() <= blowfly.limits.stroke_max + 1e-6
     assert v.positive_power == pytest.approx(report.free.nlp["positive_power"], rel=1e-3)
@@ -81,10 +87,13 @@ def test_replayed_thorax_conserves_energy_over_a_wingbeat(report, blowfly):
     m = vs.FlightModel(blowfly, drive="actuator", body_fixed=True)
     th, k = m.thorax, 4
     S = sol.n_intervals * k
-    U = np.tile(np.repeat(sol.u, k, axis=0), (2, 1))
-    r = Simulator(m, steps_per_beat=S).run(2, x0=np.r_[np.zeros(12), sol.x[0]], u=U)
-    q, dq = r.x[:, [12, 14, 16, 18]], r.x[:, [13, 15, 17, 19]]
-    gen = np.c_[U[:, :2] @ th.T0.T, U[:, 2:] @ th.T0.T][S:]  # (T0 u) per step
+    U = m.input.set(np.zeros((2 * S, m.nu)), [f"u_{c}" for c in ANGLES],
+                    np.tile(np.repeat(sol.u, k, axis=0), (2, 1)))
+    x0 = m.state.set(m.x0.copy(), sol.problem.wings.names, sol.x[0])
+    r = Simulator(m, steps_per_beat=S).run(2, x0=x0, u=U)
+    q, dq = r.state.get(r.x, ANGLES), r.state.get(r.x, RATES)
+    gen = np.c_[tuple(m.input.get(U, [f"u_stroke_{w}", f"u_rotation_{w}"]) @ th.T0.T
+                      for w in "lr")][S:]  # (T0 u) per step
     work = np.sum(gen * np.diff(q[S:], axis=0))
     T = 1 / blowfly.kinematics.frequency
     h = T / S
@@ -132,34 +141,36 @@ def test_warm_start_reaches_the_cold_optimum_in_fewer_iterations(report, blowfly
     solve finds (cost to 1e-6), in far fewer IPOPT iterations; it then hovers at its own
     weight in the replay."""
     heavier = blowfly.replace("body.mass_mg", 101.0)
-    cold = wb.WingbeatProblem(heavier).solve()
-    warm = wb.WingbeatProblem(heavier).solve(warm=report.free)
+    cold = WingbeatProblem(heavier).solve()
+    warm = WingbeatProblem(heavier).solve(warm=report.free)
     assert warm.stats["warm_start"] and not cold.stats["warm_start"]
     assert warm.cost == pytest.approx(cold.cost, rel=1e-6)
     assert warm.stats["iterations"] < cold.stats["iterations"] / 3
     assert report.timings["free_warm_iterations"] < report.timings["free_cold_iterations"] / 3
-    _assert_hovers(wb.verify_free(warm))
+    _assert_hovers(verify_free(warm))
 
 
 def test_mirror_symmetric_problem_finds_the_general_optimum(report, blowfly):
     """The blowfly is left-right symmetric: the general (both wings free) optimum is mirror
     symmetric, and imposing the symmetry (half the variables) finds the same cost and motion."""
-    sym = wb.WingbeatProblem(blowfly, symmetric=True).solve()
+    sym = WingbeatProblem(blowfly, symmetric=True).solve()
     gen = report.free
+    wings = gen.problem.wings
     assert sym.cost == pytest.approx(gen.cost, rel=1e-6)
-    assert np.max(np.abs(sym.x[:, 0::2] - gen.x[:, 0::2])) < 1e-3  # angles, rad
-    assert np.max(np.abs(gen.x[:, :4] - gen.x[:, 4:]) / gen.problem.D[:4]) < 1e-3
+    assert np.max(np.abs(wings.get(sym.x, ANGLES) - wings.get(gen.x, ANGLES))) < 1e-3  # rad
+    assert np.max(np.abs(wings.get(gen.x, "wing_l") - wings.get(gen.x, "wing_r"))
+                  / wings.get(gen.problem.D, "wing_l")) < 1e-3
 
 
 @pytest.mark.parametrize("objective", ["aero_power", "input_energy"])
 def test_other_objectives_hover_and_beat_the_kinematic_optimum(blowfly, objective):
     """Minimum aerodynamic power and minimum input energy: the replayed optimum hovers, and its
     simulated objective is at most the kinematic optimum's."""
-    free = wb.WingbeatProblem(blowfly, objective).solve()
-    v = wb.verify_free(free)
+    free = WingbeatProblem(blowfly, objective).solve()
+    v = verify_free(free)
     _assert_hovers(v)
-    kin = wb.KinematicProblem(blowfly, objective).solve()
-    wb.verify_kinematic(kin, steps_per_beat=160)
+    kin = KinematicProblem(blowfly, objective).solve()
+    verify_kinematic(kin, steps_per_beat=160)
     assert v.measure(objective) <= kin.actuator_replay.measure(objective)
     # both objectives are quantities the replay measures independently of the NLP
     nlp = free.cost_si
@@ -171,17 +182,17 @@ def test_too_heavy_vehicle_gets_a_message_naming_the_constraint(blowfly):
     mean-wrench balance and the torque bounds cannot be met together and how much it can lift;
     a vehicle 3 % lighter than that maximum does hover (checked by replay)."""
     heavy = blowfly.replace("body.mass_mg", 300.0)
-    with pytest.raises(wb.WingbeatInfeasible) as e:
-        wb.WingbeatProblem(heavy).solve()
+    with pytest.raises(WingbeatInfeasible) as e:
+        WingbeatProblem(heavy).solve()
     msg = str(e.value)
     assert isinstance(e.value, OCPError)
     assert "cannot hover" in msg and "'means'" in msg and "torque" in msg
     f_max = e.value.max_lift_fraction
     assert 0.5 < f_max < 1.0
     ok = blowfly.replace("body.mass_mg", 0.97 * f_max * 300.0)
-    _assert_hovers(wb.verify_free(wb.WingbeatProblem(ok).solve()))
-    with pytest.raises(wb.WingbeatInfeasible, match="kinematics of this family.*'means'"):
-        wb.KinematicProblem(heavy).solve()
+    _assert_hovers(verify_free(WingbeatProblem(ok).solve()))
+    with pytest.raises(WingbeatInfeasible, match="kinematics of this family.*'means'"):
+        KinematicProblem(heavy).solve()
 
 
 def test_motion_descriptors_match_the_kinematics_closed_forms(blowfly):
@@ -195,7 +206,7 @@ def test_motion_descriptors_match_the_kinematics_closed_forms(blowfly):
             ("amplitude", math.radians(100.0)), ("offset", 0.0), ("stroke_shape", 0.0),
             ("aoa_mid", math.radians(40.0)), ("rotation_shape", 1e-3),
             ("rotation_phase", delta))})
-        v, _ = wb.measure_kinematics(blowfly, u, steps_per_beat=160, replay=False)
+        v, _ = measure_kinematics(blowfly, u, steps_per_beat=160, replay=False)
         m = v.motion["l"]
         assert m["stroke_amplitude_deg"] == pytest.approx(100.0, abs=1e-9)
         assert m["stroke_triangularity"] == pytest.approx(2 / math.pi, abs=1e-3)
@@ -231,4 +242,4 @@ def test_report_text_figure_and_json(report):
 
 def test_unknown_objective_is_refused(blowfly):
     with pytest.raises(ValueError, match="positive_power"):
-        wb.WingbeatProblem(blowfly, "speed")
+        WingbeatProblem(blowfly, "speed")

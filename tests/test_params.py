@@ -104,6 +104,7 @@ BAD_VALUES = [
     ("aero", "body_velocity", "1", ["1", "true or false"]),
     ("aero", "coefficients", '"ellington1984"', ["ellington1984", "deng2003", "dickinson1999"]),
     ("kinematics", "frequency_hz", "5000.0", ["5000.0", "Hz", "2000"]),
+    ("environment", "gravity_m_s2", "0.0", ["0.0", "m/s^2", "0.1"]),  # no weight to carry
 ]
 
 

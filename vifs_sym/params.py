@@ -96,7 +96,9 @@ _SCHEMA: tuple[Field, ...] = (
        -90.0, 90.0),
     # environment
     _f("environment", "air_density_kg_m3", "air_density", "kg/m^3", 1.0, 0.05, 5.0),
-    _f("environment", "gravity_m_s2", "gravity", "m/s^2", 1.0, 0.0, 30.0),
+    # every study is relative to the weight (hover, lift / weight): no weight, nothing to study;
+    # 0.1 m/s^2 is below the surface gravity of any body with air to fly in
+    _f("environment", "gravity_m_s2", "gravity", "m/s^2", 1.0, 0.1, 30.0),
     _f("environment", "wind_m_s", "wind", "m/s (inertial x, y, z)", 1.0, -50.0, 50.0, 3),
     # aerodynamic model options
     Field("aero", "coefficients", "coefficients", "", 1.0, 0, 0, 1, "choice",

@@ -10,12 +10,22 @@
     vifs maneuver --kind KIND    minimum-time yaw turn, lateral hop or climb, hover to hover
 
 Common options (every subcommand): --species NAME_OR_TOML, --set SECTION.KEY=VALUE (repeatable),
---json (one JSON object on stdout and nothing else there; SI units, named in each key).
+--json (one JSON object on stdout and nothing else there; SI units, named in each key), --debug
+(the full traceback of an error on stderr).
 
-Exit codes: 0 success; 2 bad input (one line on stderr: "vifs: error: ..."); 3 a simulation
-diverged; 4 an optimisation found no solution (no hover trim, no wingbeat, no maneuver); 1 a
-file could not be written; 130 interrupted. `main(argv)` returns the code instead of exiting, so
-tests and scripts can call it.
+Exit codes:
+    0    success
+    1    a file could not be written (an OSError: disk full, permissions, ...)
+    2    bad input: one line on stderr, "vifs: error: ...", naming the option or parameter, the
+         value and what is expected. Bad input is a UsageError (this module), a ParameterError
+         (vifs_sym.params) or an argparse error, and nothing else: every option is checked here
+         or by the parameter loader before any work starts.
+    3    a simulation diverged (terrain: the body hit the ground)
+    4    an optimisation found no solution (no hover trim, no wingbeat, no maneuver)
+    70   an internal error, i.e. a bug (EX_SOFTWARE of sysexits.h): any other exception. One
+         line, "vifs: internal error: ...", names the exception; --debug prints the traceback.
+    130  interrupted
+`main(argv)` returns the code instead of exiting, so tests and scripts can call it.
 """
 
 from __future__ import annotations
@@ -27,6 +37,7 @@ import os
 import sys
 import textwrap
 import tomllib
+import traceback
 import warnings
 from pathlib import Path
 
@@ -43,6 +54,7 @@ PROG = "vifs"
 DEFAULT_SPECIES = "blowfly_mfi"
 EXIT_OK, EXIT_WRITE, EXIT_USAGE, EXIT_DIVERGED, EXIT_INFEASIBLE, EXIT_INTERRUPTED = (
     0, 1, 2, 3, 4, 130)
+EXIT_BUG = 70  # EX_SOFTWARE: an exception that no user input explains
 
 
 class UsageError(Exception):
@@ -91,7 +103,7 @@ def load_insect(species: str | None, sets: list[tuple[str, object]]) -> Insect:
     """The preset or TOML file, with every --set applied at once (so that related keys, such as
     a stroke amplitude and the stroke limit, can change together) and validated by
     vifs_sym.params."""
-    ins = Insect.load(species or DEFAULT_SPECIES)
+    ins = Insect.load(DEFAULT_SPECIES if species is None else species)
     if not sets:
         return ins
     data = {s: dict(t) if isinstance(t, dict) else t for s, t in ins.raw.items()}
@@ -295,21 +307,22 @@ def cmd_forces(args) -> int:
 
 
 def cmd_simulate(args) -> int:
+    sensors = _sensors(args.sensors) if args.sensors is not None else []
+    if args.noise_seed is not None and not sensors:
+        raise UsageError("--noise-seed: there is no sensor to add noise to; expected "
+                         "--sensors LIST with it")
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
-    from vifs_sym.sensors import make_sensors
-
-    sensors = make_sensors(args.sensors) if args.sensors else []
     model = FlightModel(ins, drive="prescribed", sensors=sensors)
     sim = Simulator(model, steps_per_beat=args.steps_per_beat, compiled=not args.no_compile)
-    x0 = model.x0.copy()
-    x0[model.state.index("z")] = args.height
+    x0 = model.state.set(model.x0.copy(), "z", args.height)
     for s in sensors:  # filters start adapted to what they see at the start, where they can
         if hasattr(s, "adapted_state") and s.state_names():
-            sl = model.state.slice(s.name)
-            x0[sl] = s.adapted_state(model.environment, x0[0:3], x0[3:6])
+            model.state.set(x0, s.name, s.adapted_state(
+                model.environment, model.state.get(x0, "position"),
+                model.state.get(x0, "attitude")))
     result = sim.run(args.beats, x0=x0)  # raises SimulationError where the run diverges
-    if sensors and args.noise_seed is not None:
+    if args.noise_seed is not None:
         from vifs_sym.sensors.base import add_measurement_noise
 
         result.y = add_measurement_noise(result, sensors, seed=args.noise_seed)
@@ -512,9 +525,6 @@ def cmd_maneuver(args) -> int:
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
     size = None
-    if args.size is not None and not math.isfinite(args.size):
-        raise UsageError(f"--size = {args.size}; expected a finite number (deg for yaw, mm "
-                         "for hop and climb)")
     if args.size is not None:  # degrees for a turn, millimetres for a hop or a climb
         size = math.radians(args.size) if args.kind == "yaw" else args.size * 1e-3
     try:
@@ -533,9 +543,21 @@ def cmd_maneuver(args) -> int:
     return EXIT_OK
 
 
+def _sensors(spec: str) -> list:
+    """--sensors LIST -> sensor objects with their default parameters."""
+    from vifs_sym.sensors import make_sensors
+
+    try:
+        return make_sensors(spec)
+    except ValueError as e:  # make_sensors' refusal of the list, which names what it expects
+        raise UsageError(str(e)) from e
+
+
 def _out_dir(path):
     if path is None:
         return None
+    if not path.strip():
+        raise UsageError("--out: empty path; expected a directory to write into")
     out = Path(path)
     try:  # before the work, so that a bad --out fails fast, as bad input
         out.mkdir(parents=True, exist_ok=True)
@@ -561,6 +583,24 @@ def _positive_int(minimum: int):
     return parse
 
 
+def _number(accept, expected: str):
+    """argparse type: a finite float that accept(x) takes; else one line with `expected`."""
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number; expected {expected}") \
+                from None
+        if not (math.isfinite(x) and accept(x)):
+            raise argparse.ArgumentTypeError(f"{text} is not usable; expected {expected}")
+        return x
+    parse.__name__ = "number"
+    return parse
+
+
+_positive = _number(lambda x: x > 0, "a finite number > 0")
+
+
 def _trim_options(p) -> None:
     p.add_argument("--phases", type=_positive_int(4), default=48, metavar="N",
                    help="quadrature phases per wingbeat of the averaged model (default 48)")
@@ -583,14 +623,18 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true",
                    help="print one JSON object on stdout and nothing else there; SI units, "
                         "named in the keys (_N, _N_m, _W, _m, _s, _deg, _Hz)")
+    g.add_argument("--debug", action="store_true",
+                   help="on an error, print the full traceback on stderr (for a bug report)")
 
     parser = _Parser(
         prog=PROG,
         description="vifs: the Virtual Insect Flight Simulator (CasADi symbolic models of "
                     "flapping-wing flight, after Deng, Schenato, Wu & Sastry).",
         epilog="Run 'vifs COMMAND --help' for a command's options. Exit codes: 0 success, "
-               "2 bad input, 3 simulation diverged, 4 no solution (trim), 1 a file could not be "
-               "written.",
+               "1 a file could not be written, 2 bad input (one line naming the option or "
+               "parameter, the value and what is expected), 3 simulation diverged, 4 no "
+               "solution (trim, wingbeat, maneuver), 70 internal error: a bug (rerun with "
+               "--debug for the traceback), 130 interrupted.",
     )
     from vifs_sym import __version__
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -639,9 +683,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fly with these sensors inside the compiled model: a comma-separated "
                         "list of ocelli, compass, halteres, optic_flow, or 'all'; their outputs "
                         "go to the data and to sensors.png")
-    p.add_argument("--noise-seed", type=int, default=None, metavar="SEED",
-                   help="add each sensor's measurement noise, reproducibly for SEED")
-    p.add_argument("--height", type=float, default=0.1, metavar="M",
+    p.add_argument("--noise-seed", type=_positive_int(0), default=None, metavar="SEED",
+                   help="add each sensor's measurement noise, reproducibly for SEED (>= 0; "
+                        "needs --sensors)")
+    p.add_argument("--height", type=_positive, default=0.1, metavar="M",
                    help="initial height above the (flat) ground in m (default 0.1), which the "
                         "optic-flow sensor sees")
     p.add_argument("--out", metavar="DIR", default=None,
@@ -682,9 +727,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "the upper threshold, descend below the lower). The body is GUIDED "
                     "(constant speed, level attitude, first-order climb rate), not the flapping "
                     "model, until a flight controller exists. Exit code 3 if it hits the ground.")
-    p.add_argument("--speed", type=float, default=0.5, metavar="M_S",
+    p.add_argument("--speed", type=_positive, default=0.5, metavar="M_S",
                    help="forward speed in m/s (default 0.5)")
-    p.add_argument("--height", type=float, default=0.10, metavar="M",
+    p.add_argument("--height", type=_positive, default=0.10, metavar="M",
                    help="starting height in m (default 0.10)")
     p.add_argument("--compile", action="store_true",
                    help="compile the wingbeat to C (a few seconds; the VM is faster for one run)")
@@ -726,8 +771,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "flown (the message names the constraint).")
     p.add_argument("--kind", required=True, choices=["yaw", "hop", "climb"],
                    help="yaw: turn to the left; hop: sideways to the left; climb: up")
-    p.add_argument("--size", type=float, default=None, metavar="X",
-                   help="the turn in deg (yaw) or the distance in mm (hop, climb)")
+    p.add_argument("--size", default=None, metavar="X",
+                   type=_number(lambda x: x != 0, "a finite nonzero number (deg for yaw, mm "
+                                                  "for hop and climb)"),
+                   help="the turn in deg (yaw) or the distance in mm (hop, climb); negative "
+                        "for the other way")
     p.add_argument("--beats", type=_positive_int(1), default=None, metavar="N",
                    help="fly it in N wingbeats at minimum effort instead of minimum time")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plot and JSON here")
@@ -736,8 +784,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _one_line(e: BaseException) -> str:
-    return " ".join(str(e).split()) or type(e).__name__
+def _one_line(e: BaseException, limit: int | None = None) -> str:
+    text = " ".join(str(e).split()) or type(e).__name__
+    return text if limit is None or len(text) <= limit else text[:limit - 3] + "..."
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
@@ -750,8 +799,22 @@ def main(argv: list[str] | None = None) -> int:
         return _main(argv)
 
 
+def _error(message: str, code: int, debug: bool, label: str = "error") -> int:
+    """Print the traceback of the exception being handled (with --debug), then one line."""
+    if debug:
+        traceback.print_exc()
+    print(f"{PROG}: {label}: {message}", file=sys.stderr)
+    return code
+
+
 def _main(argv: list[str] | None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
+    args = None
+
+    def debug() -> bool:  # before the arguments are parsed, look for the flag itself
+        return args.debug if args is not None else "--debug" in argv
+
     try:
         args = parser.parse_args(argv)
         if args.command is None:
@@ -760,12 +823,10 @@ def _main(argv: list[str] | None) -> int:
         return args.func(args)
     except SystemExit as e:  # --help and --version
         return e.code if isinstance(e.code, int) else EXIT_OK
-    except (UsageError, ValueError) as e:  # ParameterError is a ValueError
-        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
-        return EXIT_USAGE
+    except (UsageError, ParameterError) as e:  # bad input, and only that
+        return _error(_one_line(e), EXIT_USAGE, debug())
     except SimulationError as e:
-        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
-        return EXIT_DIVERGED
+        return _error(_one_line(e), EXIT_DIVERGED, debug())
     except BrokenPipeError:  # `vifs ... | head`: the reader left; say nothing more
         try:  # keep Python's exit-time flush of stdout from failing again
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
@@ -773,11 +834,20 @@ def _main(argv: list[str] | None) -> int:
             pass
         return EXIT_WRITE
     except OSError as e:
-        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
-        return EXIT_WRITE
+        return _error(_one_line(e), EXIT_WRITE, debug())
     except KeyboardInterrupt:
+        if debug():
+            traceback.print_exc()
         print(f"{PROG}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Exception as e:  # anything else is a bug, whatever its type (ValueError included)
+        kind = type(e).__qualname__
+        if type(e).__module__ not in ("builtins", "__main__"):
+            kind = f"{type(e).__module__}.{kind}"
+        hint = "traceback above" if debug() else "run again with --debug for the traceback"
+        # cut: the message of a CasADi or solver error can run to pages
+        return _error(f"{kind}: {_one_line(e, limit=300)} (a bug in {PROG}, not bad input; "
+                      f"{hint})", EXIT_BUG, debug(), label="internal error")
 
 
 if __name__ == "__main__":

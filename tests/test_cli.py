@@ -235,6 +235,21 @@ def test_diverged_simulation_exits_3_with_one_line(capsys):
     ("simulate", "--beats", "0"),
     ("forces", "--no-such-option"),
     ("no-such-command",),
+    ("forces", "--species", ""),
+    ("forces", "--species", "."),  # a directory
+    ("forces", "--set", "environment.gravity_m_s2=0"),  # nothing weighs anything
+    ("simulate", "--height", "nan"),
+    ("simulate", "--height", "-0.1"),
+    ("simulate", "--sensors", ""),
+    ("simulate", "--noise-seed", "3"),  # no sensor to add noise to
+    ("simulate", "--noise-seed", "-1", "--sensors", "ocelli"),
+    ("terrain", "--speed", "0"),
+    ("terrain", "--speed", "fast"),
+    ("terrain", "--height", "inf"),
+    ("maneuver", "--kind", "hop", "--size", "0"),
+    ("maneuver", "--kind", "roll"),
+    ("wingbeat", "--objective", "speed"),
+    ("wingbeat", "--intervals", "2"),
 ])
 def test_bad_input_exit_2_one_line_nothing_on_stdout(capsys, argv):
     """Every bad input: exit 2, exactly one 'vifs: error:' line on stderr, nothing on stdout
@@ -245,6 +260,76 @@ def test_bad_input_exit_2_one_line_nothing_on_stdout(capsys, argv):
         assert out == ""
         lines = err.splitlines()
         assert len(lines) == 1 and lines[0].startswith("vifs: error: "), err
+
+
+def test_bad_input_with_debug_is_still_bad_input(capsys):
+    """--debug adds the traceback above the line, and the exit code stays 2."""
+    code, out, err = run(capsys, "forces", "--set", "wing.length_mm=1000", "--debug")
+    assert code == 2 and out == ""
+    assert "Traceback (most recent call last)" in err and "ParameterError" in err
+    assert err.splitlines()[-1].startswith("vifs: error: ") and "wing.length_mm" in err
+
+
+# A bug (an exception that no input explains) is not bad input: exit 70 with one line that
+# names the exception and points to --debug. Each case makes a command's worker fail the way a
+# bug would: a ValueError (which used to be reported as bad input), a ZeroDivisionError, a
+# KeyError, inside a worker imported at start-up and inside one the command imports lazily, and
+# a CasADi-like RuntimeError whose message runs over many lines (cut to one short line).
+BUGS = [
+    ("analysis.cli.fz.hover_forces", ValueError("shapes (3,) and (4,) not aligned"),
+     ("forces", "--phases", "16")),
+    ("ocp.trim.hover_trim", ZeroDivisionError("float division by zero"), ("trim",)),
+    ("analysis.cli.Simulator", KeyError("x0"), ("simulate", "--beats", "1")),
+    ("analysis.cli.fz.hover_forces",
+     RuntimeError("Error in Function::call for 'F' [SXFunction] at casadi/core/function.cpp:1432:"
+                  + "\n  .../casadi/core/x_function.hpp:521: dimension mismatch" * 40),
+     ("forces",)),
+]
+BUG_IDS = [type(e).__name__ for _, e, _ in BUGS]
+
+
+def _inject(monkeypatch, target: str, error: Exception) -> None:
+    def broken(*args, **kwargs):
+        raise error
+
+    monkeypatch.setattr(target, broken)
+
+
+@pytest.mark.parametrize(("target", "error", "argv"), BUGS, ids=BUG_IDS)
+def test_a_bug_exits_70_with_one_line_naming_it(capsys, monkeypatch, target, error, argv):
+    _inject(monkeypatch, target, error)
+    for extra in ((), ("--json",)):
+        code, out, err = run(capsys, *argv, *extra)
+        assert code == 70, err
+        assert out == ""
+        lines = err.splitlines()
+        assert len(lines) == 1, err
+        assert lines[0].startswith("vifs: internal error: ")
+        assert type(error).__name__ in lines[0] and "--debug" in lines[0]
+        assert "bad input" in lines[0]  # says that it is not
+        assert len(lines[0]) < 450
+
+
+@pytest.mark.parametrize(("target", "error", "argv"), BUGS, ids=BUG_IDS)
+def test_debug_prints_the_traceback_of_a_bug(capsys, monkeypatch, target, error, argv):
+    _inject(monkeypatch, target, error)
+    code, out, err = run(capsys, *argv, "--debug")
+    assert code == 70 and out == ""
+    assert err.startswith("Traceback (most recent call last)")
+    assert "in broken" in err and "raise error" in err  # the frame that raised
+    assert f"{type(error).__name__}: " in err
+    assert err.splitlines()[-1].startswith("vifs: internal error: ")
+
+
+def test_help_documents_the_exit_codes_and_debug(capsys):
+    code, out, _ = run(capsys, "--help")
+    assert code == 0
+    text = " ".join(out.split())
+    for item in ("0 success", "1 a file could not be written", "2 bad input",
+                 "3 simulation diverged", "4 no solution", "70 internal error", "--debug"):
+        assert item in text, item
+    code, out, _ = run(capsys, "forces", "--help")
+    assert "--debug" in out
 
 
 def test_bad_toml_file_is_bad_input(capsys, tmp_path):

@@ -19,6 +19,7 @@ a wingbeat (the control rate); with the actuator drive it can change every step.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import shutil
 import subprocess
@@ -388,11 +389,15 @@ def _bind_buffer(fn: ca.Function, args: list[np.ndarray], results: list[np.ndarr
     return buf, evaluate
 
 
+_PITCH_CLEAR = math.acos(1e-3) - 1e-9  # the margin covers the rounding of cos
+
+
 def _first_bad(x: np.ndarray, pitch: int) -> int | None:
     """The first row of the states x (rows = time) outside the model's domain, or None."""
-    # cos(pitch) < 1e-3: at or past +-90 deg, even between two samples. The common case first
-    # (a quarter of the cost of the row search below, which runs only where something is wrong)
-    if np.isfinite(x).all() and np.cos(x[:, pitch]).min() >= 1e-3:
+    # cos(pitch) < 1e-3: at or past +-90 deg, even between two samples. The common case first,
+    # at a third of the cost: all finite and |pitch| clear of acos(1e-3), which implies
+    # cos(pitch) > 1e-3; the row search below runs only where that fails.
+    if np.isfinite(x).all() and np.abs(x[:, pitch]).max() < _PITCH_CLEAR:
         return None
     with np.errstate(invalid="ignore"):  # cos(+-inf) is nan; the row is non-finite anyway
         bad = ~np.all(np.isfinite(x), axis=1) | (np.cos(x[:, pitch]) < 1e-3)

@@ -225,6 +225,37 @@ class Gusts:
 
 
 @dataclass(frozen=True)
+class DiscreteGust:
+    """A "1 - cosine" gust (the discrete gust of aircraft certification, e.g. EASA CS-25.341):
+    the wind rises from zero to `speed` and falls back over `duration` seconds from `start`,
+    along the inertial `direction`, the same everywhere (a gust much larger than the insect).
+    Smooth (C1) in time, so a fixed-step integrator meets no kink."""
+
+    speed: float = 0.3  # m/s, peak
+    direction: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    start: float = 0.1  # s
+    duration: float = 0.05  # s
+
+    def __post_init__(self):
+        d = np.asarray(self.direction, dtype=float)
+        if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
+            raise ValueError(f"gust direction = {self.direction}; expected 3 finite numbers, "
+                             "not all zero")
+        if not (math.isfinite(self.speed) and math.isfinite(self.start)
+                and math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"gust speed = {self.speed}, start = {self.start}, duration = "
+                             f"{self.duration}; expected finite numbers, duration > 0")
+
+    def velocity(self, t, position, mean_wind):
+        d = np.asarray(self.direction, dtype=float)
+        d = d / np.linalg.norm(d)
+        phase = (t - self.start) / self.duration
+        inside = ca.logic_and(phase > 0, phase < 1)
+        shape = ca.if_else(inside, 0.5 * (1 - ca.cos(2 * ca.pi * phase)), 0)
+        return self.speed * shape * ca.DM(d)
+
+
+@dataclass(frozen=True)
 class Environment:
     sky: Sky = field(default_factory=OutdoorSky)
     magnetic: MagneticField = field(default_factory=MagneticField)

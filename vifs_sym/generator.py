@@ -95,15 +95,22 @@ class CommandedModel:
     """The full flapping model with actuators, driven by the wing-trajectory generator.
 
     u_base: the 12 kinematic parameters whose shapes the commands keep (e.g. a hover orbit's);
-    sensors, environment, saturate: as FlightModel(drive="actuator")."""
+    sensors, environment, saturate: as FlightModel(drive="actuator").
+    onboard: the vehicle the generator believes it drives (its thorax matrices; default the
+    simulated one), so a study of model mismatch can give the simulated vehicle another Q or
+    f0 than the one the generator's inverse dynamics assume."""
 
-    def __init__(self, insect, u_base, sensors=(), environment=None, saturate: bool = True):
+    def __init__(self, insect, u_base, sensors=(), environment=None, saturate: bool = True,
+                 onboard=None):
         self.actuated = FlightModel(insect, drive="actuator", sensors=sensors,
                                     environment=environment, saturate=saturate)
         m = self.actuated
         self.insect, self.controls = insect, ControlMap(u_base)
+        self.onboard = insect if onboard is None else onboard
         self.drive = "commanded"
-        self.sensors, self.environment, self.thorax = m.sensors, m.environment, m.thorax
+        self.sensors, self.environment = m.sensors, m.environment
+        self.generator_thorax = (m.thorax if onboard is None
+                                 else act.thorax_matrices(self.onboard, aero_load=m.aero_load))
         self.state, self.param, self.p0 = m.state, m.param, m.p0
         self.input = Layout([("command", COMMAND), ("previous", PREVIOUS),
                              ("timing", ["beat_start"])])
@@ -156,7 +163,7 @@ class CommandedModel:
             at_rest = aero.call({"q": q, "dq": dq, "v": ca.SX.zeros(3), "w": ca.SX.zeros(3),
                                  "root": root, "wing": wing, "rho": P["air_density"]})
             load = at_rest["gen_force"] if self.actuated.aero_load else ca.SX.zeros(2)
-            out.append(act.required_torque(self.thorax, q, dq, ddq, load))
+            out.append(act.required_torque(self.generator_thorax, q, dq, ddq, load))
         return ca.vertcat(*out)
 
     def reference_state(self, z, x_body=None) -> np.ndarray:

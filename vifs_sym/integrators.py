@@ -71,22 +71,31 @@ def explicit_rk_step(dynamics: ca.Function, method: str = "rk4") -> ca.Function:
                        ["x", "u", "p", "t", "h"], ["x_next"])
 
 
-def one_beat_map(model, steps_per_beat: int, method: str = "rk4") -> ca.Function:
+def one_beat_map(model, steps_per_beat: int, method: str = "rk4", outputs: bool = False
+                 ) -> ca.Function:
     """(x0, u, p) -> x(T): the flow of the model over one wingbeat from phase 0, with the
     integrator the Simulator uses (steps_per_beat fixed steps of `method`, u held), as SX.
 
     This is the exact one-wingbeat map x_{k+1} = F(x_k, u_k, p) of the discrete system a
     controller acting once per wingbeat sees; its Jacobian in x at a periodic orbit is the
     monodromy matrix (Floquet multipliers), in u the input matrix of the per-wingbeat
-    linearisation (ocp.linearize)."""
+    linearisation (ocp.linearize).
+
+    outputs=True adds y_mean, the wingbeat mean of the model's outputs y sampled at the start of
+    every step (as the Simulator samples them): what a sensor read once per wingbeat averages."""
     step = explicit_rk_step(model.dynamics, method)
     x, u, p = (ca.SX.sym(n, s) for n, s in (("x", model.nx), ("u", model.nu),
                                            ("p", model.param.size)))
     f = p[model.param.index("frequency")]
     h = 1 / (f * steps_per_beat)
-    xk = x
+    xk, y_sum = x, 0
     for k in range(steps_per_beat):
+        if outputs:
+            y_sum = y_sum + model.y_function(xk, u, p, k * h)
         xk = step(xk, u, p, k * h, h)
+    if outputs:
+        return ca.Function("one_beat", [x, u, p], [xk, y_sum / steps_per_beat],
+                           ["x0", "u", "p"], ["xT", "y_mean"])
     return ca.Function("one_beat", [x, u, p], [xk], ["x0", "u", "p"], ["xT"])
 
 

@@ -1,0 +1,396 @@
+"""Closed-loop flight: the reference's Control Systems Module (Fig. 3) in the loop.
+
+The plant is the full time-periodic flapping model with its actuators and sensors
+(vifs_sym.generator.CommandedModel), integrated by the compiled Simulator one wingbeat at a time.
+Between wingbeats, from Python:
+
+1. the sensors are read: the wingbeat mean of each reading over the wingbeat just flown, with
+   noise drawn here (seeded), so the noise passes through the estimator and the controller; the
+   motion-capture sample, where there is one, is the simulated position `latency` before the
+   boundary, interpolated between the integrator's steps, plus noise;
+2. the Kalman filter (ocp.kalman) corrects and predicts the state deviation from the hover orbit
+   (feedback "truth" skips 1-2 and uses the simulated state itself);
+3. the controller (ocp.lqr.LQR or ocp.mpc.LinearMPC) gives the next wingbeat's control axes,
+   the generator turns them into the torque waveform, the thorax saturates it at the limit.
+
+The controller and the filter are designed on the nominal vehicle (ocp.design.design_model);
+the simulated vehicle may differ (`mismatch`: mass, inertia, thorax quality factor and resonance,
+as relative changes), and the generator keeps assuming the nominal thorax. Disturbances: the
+start (deviations of body states from the orbit), a "1 - cosine" gust (vifs_sym.environment.
+DiscreteGust), steady wind (the preset's), sensor noise, the mismatch.
+
+Everything is logged per wingbeat (states at the boundaries, estimates, commands, peak torques,
+saturated share, power, readings, solve times) and per step for the body and the torques, and
+summarised: recovery time (attitude within 2 deg and body velocity within 2 cm/s of the orbit
+from then to the end, at the wingbeat boundaries, where the orbit is at phase 0), final and peak
+errors, peak torque against the limit, saturated time, mean power, estimation RMS errors, real-
+time factor.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import vifs_sym as vs
+from ocp.design import AXES, DesignModel, design_model
+from ocp.kalman import KalmanFilter, MotionCapture
+from ocp.lqr import LQR
+from ocp.mpc import LinearMPC
+from vifs_sym.body import BODY
+from vifs_sym.environment import DiscreteGust, Environment
+from vifs_sym.generator import TORQUE_COMMAND, CommandedModel
+from vifs_sym.integrators import SimulationError, Simulator
+from vifs_sym.sensors import make_sensors
+
+FEEDBACKS = ("onboard", "mocap", "truth")
+CONTROLLERS = ("lqr", "mpc")
+ONBOARD_SENSORS = "ocelli,compass,halteres,optic_flow"
+APPLIED = ["u_stroke_l", "u_rotation_l", "u_stroke_r", "u_rotation_r"]
+# relative model mismatch: name -> the preset keys it scales
+MISMATCH_KEYS = {"mass": ["body.mass_mg"], "inertia": ["body.inertia_mg_mm2"],
+                 "quality_factor": ["actuator.quality_factor"],
+                 "resonance": ["actuator.resonance_hz"]}
+# what "recovered" means (at the wingbeat boundaries, against the orbit's state there)
+ATTITUDE_TOL = math.radians(2.0)
+VELOCITY_TOL = 0.02
+POSITION_TOL = 2e-3
+# default input weights (ocp.lqr.bryson_weights): the LQR's keeps 5 + 5 deg inside the torque
+# limit; the MPC, which has the limit as a constraint, can be faster
+INPUT_WEIGHT = {"lqr": 30.0, "mpc": 3.0}
+
+
+@dataclass
+class Scenario:
+    controller: str = "lqr"
+    design: str = "wingbeat"
+    feedback: str = "onboard"
+    duration: float = 1.0  # s
+    start: dict = field(default_factory=lambda: {"roll": math.radians(5),
+                                                 "pitch": math.radians(5)})
+    gust: DiscreteGust | None = None
+    mismatch: dict = field(default_factory=dict)
+    seed: int = 0
+    height: float = 0.1  # m above the ground (the optic flow sees it)
+    mocap: MotionCapture = field(default_factory=MotionCapture)
+    noise_scale: float = 1.0
+    input_weight: float | None = None
+    horizon: int = 10  # MPC, wingbeats
+    steps_per_beat: int = 40
+    compiled: bool = True
+
+    def check(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller = {self.controller!r}; expected one of {CONTROLLERS}")
+        if self.feedback not in FEEDBACKS:
+            raise ValueError(f"feedback = {self.feedback!r}; expected one of {FEEDBACKS}")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration = {self.duration}; expected a positive number of s")
+        for name, value in self.start.items():
+            if name not in BODY.names:
+                raise ValueError(f"start: unknown state {name!r}; expected some of "
+                                 f"{', '.join(BODY.names)}")
+            if not math.isfinite(value):
+                raise ValueError(f"start: {name} = {value}; expected a finite number")
+        for name, value in self.mismatch.items():
+            if name not in MISMATCH_KEYS:
+                raise ValueError(f"mismatch: unknown {name!r}; expected some of "
+                                 f"{', '.join(MISMATCH_KEYS)}")
+            if not (math.isfinite(value) and -0.5 < value < 0.5):
+                raise ValueError(f"mismatch: {name} = {value}; expected a relative change "
+                                 "between -0.5 and 0.5")
+
+    def to_dict(self) -> dict:
+        return {"controller": self.controller, "design": self.design,
+                "feedback": self.feedback, "duration_s": self.duration,
+                "start": dict(self.start), "seed": self.seed, "height_m": self.height,
+                "mismatch": dict(self.mismatch), "noise_scale": self.noise_scale,
+                "gust": None if self.gust is None else {
+                    "speed_m_s": self.gust.speed, "direction": list(self.gust.direction),
+                    "start_s": self.gust.start, "duration_s": self.gust.duration},
+                "mocap": {"noise_m": self.mocap.noise, "latency_s": self.mocap.latency,
+                          "rate_Hz": self.mocap.rate} if self.feedback == "mocap" else None,
+                "input_weight": self.input_weight, "horizon_beats": self.horizon,
+                "steps_per_beat": self.steps_per_beat}
+
+
+@dataclass
+class FlightLog:
+    """Per wingbeat k (n of them): boundary states x (n+1, nx), the estimator's state
+    deviations and the true ones (n+1, ns; the estimate is the prediction the command used),
+    commands v (n, 6) and z (n, 8), torques (commanded and applied peak |u|, N m), the share of
+    steps with a commanded input over the limit, mean actuator power (W), readings, controller
+    time (s). Per step: t_fine, body states x_fine (n S + 1, 12), commanded and applied
+    torques (n S, 4)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    estimate: np.ndarray
+    truth: np.ndarray
+    v: np.ndarray
+    z: np.ndarray
+    torque_commanded: np.ndarray
+    torque_applied: np.ndarray
+    saturated: np.ndarray
+    power: np.ndarray
+    readings: np.ndarray
+    controller_time: np.ndarray
+    t_fine: np.ndarray
+    x_fine: np.ndarray
+    torque_fine: np.ndarray
+    applied_fine: np.ndarray
+    state_names: list[str]
+    estimate_names: list[str]
+    reading_names: list[str]
+    solver: list = field(default_factory=list)
+
+
+@dataclass
+class FlightResult:
+    insect: str
+    scenario: Scenario
+    design: DesignModel
+    log: FlightLog
+    summary: dict
+    diverged: str | None = None  # the SimulationError's message, where the run diverged
+
+    def to_dict(self, traces: bool = True) -> dict:
+        out = {"insect": self.insect, "scenario": self.scenario.to_dict(),
+               "summary": self.summary, "diverged": self.diverged}
+        if traces:
+            lg = self.log
+            out["traces"] = {
+                "t_s": lg.t.tolist(),
+                "body_states": BODY.names,
+                "x": lg.x[:, :BODY.size].tolist(),
+                "axes": AXES, "v_rad": lg.v.tolist(),
+                "torque_commanded_peak_Nm": lg.torque_commanded.tolist(),
+                "torque_applied_peak_Nm": lg.torque_applied.tolist(),
+                "saturated_share": lg.saturated.tolist(), "power_W": lg.power.tolist()}
+        return out
+
+
+def vehicle_with_mismatch(insect: vs.Insect, mismatch: dict) -> vs.Insect:
+    """The simulated vehicle: the preset with relative changes (MISMATCH_KEYS)."""
+    out = insect
+    table = insect.to_dict()
+    for name, rel in mismatch.items():
+        for key in MISMATCH_KEYS[name]:
+            section, _, k = key.partition(".")
+            value = table[section][k]
+            scaled = [x * (1 + rel) for x in value] if isinstance(value, list) else (
+                value * (1 + rel))
+            out = out.replace(key, scaled)
+    return out
+
+
+class ClosedLoop:
+    """A designed loop (design model, filter, controller), flown again and again."""
+
+    def __init__(self, insect: vs.Insect, scenario: Scenario, design: DesignModel | None = None):
+        scenario.check()
+        self.insect, self.scenario = insect, scenario
+        sensors = () if scenario.feedback == "truth" else make_sensors(ONBOARD_SENSORS)
+        self.design = design or design_model(insect, sensors, kind=scenario.design,
+                                             steps_per_beat=scenario.steps_per_beat,
+                                             height=scenario.height)
+        position = scenario.feedback != "onboard"
+        weight = scenario.input_weight or INPUT_WEIGHT[scenario.controller]
+        # the controller's model is the chosen design; the estimator always uses the exact map
+        if scenario.controller == "lqr":
+            self.controller = LQR(self.design, position=position, input_weight=weight)
+        else:
+            self.controller = LinearMPC(self.design, horizon=scenario.horizon,
+                                        position=position, input_weight=weight)
+        self.filter = None
+        if scenario.feedback != "truth":
+            exact = self.design if scenario.design == "wingbeat" else design_model(
+                insect, sensors, kind="wingbeat", steps_per_beat=scenario.steps_per_beat,
+                height=scenario.height)
+            self.filter = KalmanFilter.build(
+                exact, mocap=scenario.mocap if scenario.feedback == "mocap" else None)
+        true_vehicle = vehicle_with_mismatch(insect, scenario.mismatch)
+        env = Environment(gusts=scenario.gust)
+        self.plant = CommandedModel(true_vehicle, self.design.model.controls.u_base,
+                                    sensors=self.design.model.sensors, environment=env,
+                                    onboard=insect)
+        self.simulator = Simulator(self.plant, scenario.steps_per_beat,
+                                   compiled=scenario.compiled)
+
+    def start_state(self) -> np.ndarray:
+        x = self.design.x_orbit.copy()
+        for name, value in self.scenario.start.items():
+            x[self.plant.state.index(name)] += value
+        return x
+
+    def fly(self, progress=None) -> FlightResult:
+        sc, d, plant, sim = self.scenario, self.design, self.plant, self.simulator
+        f = self.insect.kinematics.frequency
+        T, S = 1.0 / f, sc.steps_per_beat
+        n = max(1, int(round(sc.duration * f)))
+        rng = np.random.default_rng(sc.seed)
+        out_idx = {n_: plant.output.index(n_) for n_ in plant.output.names}
+        cmd_cols = [out_idx[c] for c in TORQUE_COMMAND]
+        app_cols = [out_idx[c] for c in APPLIED]
+        power_col = out_idx["actuator_power"]
+        kf = self.filter
+        read_cols = [] if kf is None else [out_idx[r] for r in kf.measurement.names
+                                           if r in out_idx]
+        n_read = 0 if kf is None else len(kf.measurement.names)
+        pos_cols = [plant.state.index(c) for c in ("x", "y", "z")]
+        lim = self.insect.actuator.torque_limit
+        ns = len(d.states)
+        x = self.start_state()
+        v_prev = np.zeros(len(AXES))
+        if kf is not None:
+            kf.reset()
+        self.controller.reset()
+        log = {k: [] for k in ("x", "estimate", "truth", "v", "z", "tc", "ta", "sat", "power",
+                               "readings", "ctime", "x_fine", "tq_fine", "ap_fine")}
+        log["x"].append(x.copy())
+        log["x_fine"].append(x[:BODY.size].copy())
+        diverged = None
+        t_wall = time.perf_counter()
+        for k in range(n):
+            truth = d.deviation(x, v_prev)
+            estimate = truth if kf is None else kf.full()
+            t0 = time.perf_counter()
+            v = self.controller.step(estimate)
+            log["ctime"].append(time.perf_counter() - t0)
+            z = d.command(v)
+            u = plant.command(z, d.command(v_prev), k * T)
+            try:
+                x_next = sim.step(x, u, t0=k * T, check=True)
+            except SimulationError as e:
+                diverged = str(e)
+                break
+            X, Y = sim.beat_states, sim.beat_outputs
+            if kf is not None:
+                y = np.zeros(n_read)
+                y[:len(read_cols)] = Y[:, read_cols].mean(axis=0)
+                if kf.measurement.mocap is not None:
+                    y[len(read_cols):] = _position_before_end(X[:, pos_cols], T,
+                                                              kf.measurement.mocap.latency)
+                y += sc.noise_scale * kf.measurement.std * rng.standard_normal(n_read)
+                kf.update(y, v)
+                log["readings"].append(y)
+            log["estimate"].append(estimate[:ns].copy())
+            log["truth"].append(truth)
+            tc, ta = np.abs(Y[:, cmd_cols]), np.abs(Y[:, app_cols])
+            log["v"].append(v)
+            log["z"].append(z)
+            log["tc"].append(tc.max())
+            log["ta"].append(ta.max())
+            log["sat"].append(float(np.mean(np.any(tc > lim, axis=1))))
+            log["power"].append(float(Y[:, power_col].mean()))
+            log["x_fine"].extend(X[1:, :BODY.size].copy())
+            log["tq_fine"].extend(Y[:, cmd_cols].copy())
+            log["ap_fine"].extend(Y[:, app_cols].copy())
+            x, v_prev = x_next, v
+            log["x"].append(x.copy())
+            if progress is not None:
+                progress(k + 1, n)
+        wall = time.perf_counter() - t_wall
+        flown = len(log["v"])
+        lg = FlightLog(
+            t=np.arange(flown + 1) * T, x=np.array(log["x"]),
+            estimate=np.array(log["estimate"]).reshape(flown, ns),
+            truth=np.array(log["truth"]).reshape(flown, ns),
+            v=np.array(log["v"]).reshape(flown, len(AXES)),
+            z=np.array(log["z"]).reshape(flown, -1),
+            torque_commanded=np.array(log["tc"]), torque_applied=np.array(log["ta"]),
+            saturated=np.array(log["sat"]), power=np.array(log["power"]),
+            readings=np.array(log["readings"]).reshape(len(log["readings"]), n_read),
+            controller_time=np.array(log["ctime"]),
+            t_fine=np.arange(len(log["x_fine"])) * T / S, x_fine=np.array(log["x_fine"]),
+            torque_fine=np.array(log["tq_fine"]).reshape(-1, 4),
+            applied_fine=np.array(log["ap_fine"]).reshape(-1, 4),
+            state_names=list(plant.state.names), estimate_names=list(d.states),
+            reading_names=[] if kf is None else list(kf.measurement.names),
+            solver=getattr(self.controller, "stats", []))
+        summary = summarize(self, lg, wall, diverged)
+        return FlightResult(insect=self.insect.name, scenario=sc, design=d, log=lg,
+                            summary=summary, diverged=diverged)
+
+
+def _position_before_end(P: np.ndarray, T: float, latency: float) -> np.ndarray:
+    """The position `latency` before the end of a wingbeat, linearly interpolated between the
+    integrator's step boundaries P (S+1, 3)."""
+    S = P.shape[0] - 1
+    s = (T - latency) / T * S
+    i = min(int(math.floor(s)), S - 1)
+    w = s - i
+    return (1 - w) * P[i] + w * P[i + 1]
+
+
+def _recovery_time(ok: np.ndarray, T: float) -> float | None:
+    """The first boundary from which ok holds to the end (s), or None."""
+    if not ok.size or not ok[-1]:
+        return None
+    bad = np.nonzero(~ok)[0]
+    return float((bad[-1] + 1) * T) if bad.size else 0.0
+
+
+def summarize(loop: ClosedLoop, lg: FlightLog, wall: float, diverged: str | None) -> dict:
+    d = loop.design
+    T = d.period
+    st = loop.plant.state
+    dev = lg.x - d.x_orbit
+    att = np.abs(st.get(dev, ["roll", "pitch"])).max(axis=1)
+    vel = np.linalg.norm(st.get(dev, "velocity"), axis=1)
+    pos = np.linalg.norm(st.get(dev, "position"), axis=1)
+    att_ok, vel_ok = att < ATTITUDE_TOL, vel < VELOCITY_TOL
+    lim = loop.insect.actuator.torque_limit
+    est = {}
+    if loop.filter is not None and lg.estimate.size:
+        for name in ("roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz", "x", "y", "z"):
+            if name in loop.filter.states:
+                i = d.states.index(name)
+                est[name] = float(np.sqrt(np.mean((lg.estimate[:, i] - lg.truth[:, i]) ** 2)))
+    simulated = lg.t[-1]
+    ctime = lg.controller_time
+    out = {
+        "beats": int(len(lg.v)), "simulated_s": float(simulated),
+        "diverged": diverged is not None,
+        "attitude_recovery_time_s": _recovery_time(att_ok, T),
+        "recovery_time_s": _recovery_time(att_ok & vel_ok, T),
+        "position_recovery_time_s": _recovery_time(pos < POSITION_TOL, T),
+        "recovered": bool(att_ok[-1] and vel_ok[-1] and diverged is None),
+        "final_attitude_error_deg": float(np.degrees(att[-1])),
+        "final_velocity_error_m_s": float(vel[-1]),
+        "final_position_error_m": float(pos[-1]),
+        "peak_attitude_error_deg": float(np.degrees(att.max())),
+        "peak_velocity_error_m_s": float(vel.max()),
+        "peak_position_error_m": float(pos.max()),
+        "peak_torque_commanded_Nm": float(lg.torque_commanded.max(initial=0.0)),
+        "peak_torque_applied_Nm": float(lg.torque_applied.max(initial=0.0)),
+        "torque_limit_Nm": lim,
+        "saturated_time_s": float(lg.saturated.sum() * T),
+        "mean_power_W": float(lg.power.mean()) if lg.power.size else float("nan"),
+        "estimation_rms": est,
+        "wall_s": wall, "real_time_factor": float(simulated / wall) if wall > 0 else None,
+        "controller_median_s": float(np.median(ctime)) if ctime.size else None,
+        "controller_p99_s": float(np.percentile(ctime, 99)) if ctime.size else None,
+        "design": {"kind": d.kind, "sensors": [s.name for s in d.model.sensors],
+                   "readings": lg.reading_names,
+                   "controller_spectral_radius_on_design": getattr(
+                       loop.controller, "spectral_radius", None)},
+        "definitions": {
+            "recovered": f"attitude within {math.degrees(ATTITUDE_TOL):g} deg and body velocity"
+                         f" within {VELOCITY_TOL * 100:g} cm/s of the hover orbit at every "
+                         "wingbeat boundary from then to the end",
+            "position": f"distance from the hover set point; within {POSITION_TOL * 1e3:g} mm"},
+    }
+    mpc_stats = [s for s in lg.solver if isinstance(s, dict) and "slack_Nm" in s]
+    if mpc_stats:
+        out["mpc_max_slack_Nm"] = float(max(s["slack_Nm"] for s in mpc_stats))
+        out["mpc_iterations_median"] = float(np.median([s["iterations"] for s in mpc_stats]))
+    return out
+
+
+def fly(insect: vs.Insect, scenario: Scenario | None = None, progress=None) -> FlightResult:
+    """Design the loop for the scenario and fly it once."""
+    return ClosedLoop(insect, scenario or Scenario()).fly(progress)

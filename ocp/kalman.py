@@ -1,0 +1,200 @@
+"""State estimation at the wingbeat rate: a Kalman filter on the design model (ocp.design).
+
+Why this filter: the controller acts once per wingbeat, and the design model is exactly linear
+at that rate (the one-wingbeat map, sensor filters included), so a discrete Kalman filter on it
+is the optimal linear estimator with no averaging error; its steady-state gain is a constant
+matrix, which lets the LQR loop with its filter compile into one C function. An EKF would only
+pay off far from hover, and a continuous filter would have to run inside the integrator at the
+step rate for no better information: every sensor is read as a wingbeat mean.
+
+At each wingbeat boundary k+1 the filter has the readings of wingbeat k:
+- the sensors' wingbeat means, y_k = y_0 + C s_k + D v_k (ocp.design.DesignModel);
+- optionally a motion-capture position sample taken `latency` seconds before the boundary,
+  p(t_{k+1} - L) ~ p_{k+1} - L R_0 v_body,k+1, written through the map as a function of
+  (s_k, v_k) as well (one sample a wingbeat: the capture rate must be at least the wingbeat
+  frequency).
+It corrects s_k with them, then predicts s_{k+1} = Phi s_k + Gamma v_k, which the controller
+uses for v_{k+1}. Nothing onboard observes the position (DESIGN.md, Observability), so without
+motion capture the position states are left out of the filter (they would be undetectable).
+
+Noise, per reading, as the deviation of the state the reading mainly measures that the noise
+is equivalent to (so the numbers mean something): ocelli 0.5 deg of roll or pitch, halteres
+0.3 rad/s, compass 1 deg of heading, optic flow 1 cm/s forward; motion capture 0.1 mm (these
+are estimates for a wingbeat mean; see docs/design-notes.md). The same numbers seed the noise
+the closed loop draws, so the filter is tuned to the noise it meets unless told otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from vifs_sym.frames import euler_to_rotation
+
+from .design import POSITION, DesignModel
+
+# reading -> (the state it mainly measures, the default noise as a deviation of that state),
+# or (None, the noise in the reading's own units)
+READING_NOISE = {
+    "ocelli_y1": ("roll", np.radians(0.5)), "ocelli_y2": ("pitch", np.radians(0.5)),
+    "compass": ("yaw", np.radians(1.0)),
+    "haltere_wx": ("wx", 0.3), "haltere_wy": ("wy", 0.3), "haltere_wz": ("wz", 0.3),
+    # a Reichardt detector behind high-pass filters answers slow drift at the third power of
+    # its temporal frequency: at hover the flow carries next to no linear information, so it
+    # gets a noise of ~1 % of the flow it reads in forward flight (vifs terrain: 1e-2 - 1e-1)
+    "optic_flow": (None, 1e-3),
+}
+MOCAP = ["mocap_x", "mocap_y", "mocap_z"]
+# process noise per wingbeat (std of the unmodelled change of a state over one wingbeat)
+PROCESS_NOISE = {"velocity": 2e-3, "angular_velocity": 0.05, "attitude": np.radians(0.02),
+                 "position": 1e-5, "other": 1e-6}
+
+
+@dataclass
+class MotionCapture:
+    """A motion-capture position sensor: noise std (m), latency (s), sample rate (Hz)."""
+
+    noise: float = 1e-4
+    latency: float = 2e-3
+    rate: float = 500.0
+
+    def check(self, frequency: float) -> None:
+        if not (np.isfinite(self.noise) and self.noise > 0):
+            raise ValueError(f"mocap noise = {self.noise}; expected a positive std in m")
+        if not (np.isfinite(self.latency) and 0 <= self.latency < 1 / frequency):
+            raise ValueError(f"mocap latency = {self.latency}; expected 0 <= latency < one "
+                             f"wingbeat ({1 / frequency:.4g} s)")
+        if not (np.isfinite(self.rate) and self.rate >= frequency):
+            raise ValueError(f"mocap rate = {self.rate}; expected at least the wingbeat "
+                             f"frequency ({frequency:g} Hz): one sample a wingbeat")
+
+
+@dataclass
+class MeasurementModel:
+    names: list[str]
+    y0: np.ndarray
+    C: np.ndarray  # in the filter's states
+    D: np.ndarray  # in the control axes
+    std: np.ndarray  # noise std of each reading
+    mocap: MotionCapture | None = None
+
+
+def measurement_model(design: DesignModel, states: list[str], mocap: MotionCapture | None,
+                      noise: dict | None = None) -> MeasurementModel:
+    """The readings of one wingbeat as an affine function of (s_k, v_k), over `states`."""
+    idx = design.index(states)
+    names, rows_C, rows_D, y0, std = [], [], [], [], []
+    noise = noise or {}
+    dc = steady_gains(design)
+    for i, n in enumerate(design.measured):
+        if n not in READING_NOISE and n not in noise:
+            raise ValueError(f"no noise level for the reading {n!r}; give one (noise={{...}})")
+        state, sigma = READING_NOISE.get(n, (None, 0.0))
+        sigma = noise.get(n, sigma)
+        gain = 1.0 if state is None else abs(dc[i, design.states.index(state)])
+        names.append(n)
+        rows_C.append(design.C[i, idx])
+        rows_D.append(design.D[i])
+        y0.append(design.y0[i])
+        std.append(max(gain * sigma, 1e-12))
+    if mocap is not None:
+        mocap.check(design.insect.kinematics.frequency)
+        # p(t_{k+1} - L) = p_{k+1} - L R_0 v_{k+1}, and s_{k+1} = Phi s_k + Gamma v_k
+        att = design.model.state.get(design.x_orbit, "attitude")
+        R0 = np.array(euler_to_rotation(*att)).astype(float)
+        S = np.zeros((3, len(design.states)))
+        S[:, design.index(POSITION)] = np.eye(3)
+        S[:, design.index(["vx", "vy", "vz"])] -= mocap.latency * R0
+        p0 = design.model.state.get(design.x_orbit, "position")
+        v0 = design.model.state.get(design.x_orbit, "velocity")
+        for j, n in enumerate(MOCAP):
+            names.append(n)
+            rows_C.append((S @ design.Phi)[j, idx])
+            rows_D.append((S @ design.Gamma)[j])
+            # the orbit's own position is fixed by s's definition; the reading's zero
+            y0.append(p0[j] - mocap.latency * (R0 @ v0)[j])
+            std.append(mocap.noise)
+    return MeasurementModel(names=names, y0=np.array(y0), C=np.array(rows_C),
+                            D=np.array(rows_D), std=np.array(std), mocap=mocap)
+
+
+def steady_gains(design: DesignModel) -> np.ndarray:
+    """The readings' steady-state response to a held deviation of each state (rows: readings,
+    columns: the design's states; zero for the sensors' own states): the sensors' filters
+    settled, y = (C_x + C_s (I - A_ss)^-1 A_sx) dx. A reading taken through a filter with memory
+    (the haltere's demodulation) answers its wingbeat's start only in part; its steady gain is
+    the calibration."""
+    sensor = set(design.states) - set(design.physical())
+    s_idx = [i for i, n in enumerate(design.states) if n in sensor]
+    x_idx = [i for i, n in enumerate(design.states) if n not in sensor]
+    out = np.zeros_like(design.C)
+    if not s_idx:
+        out[:, x_idx] = design.C[:, x_idx]
+        return out
+    A_ss = design.Phi[np.ix_(s_idx, s_idx)]
+    A_sx = design.Phi[np.ix_(s_idx, x_idx)]
+    settle = np.linalg.solve(np.eye(len(s_idx)) - A_ss, A_sx)
+    out[:, x_idx] = design.C[:, x_idx] + design.C[:, s_idx] @ settle
+    return out
+
+
+def process_covariance(design: DesignModel, states: list[str], process: dict | None = None
+                       ) -> np.ndarray:
+    q = {**PROCESS_NOISE, **(process or {})}
+    blocks = {"position": POSITION, "attitude": ["roll", "pitch", "yaw"],
+              "velocity": ["vx", "vy", "vz"], "angular_velocity": ["wx", "wy", "wz"]}
+    std = np.full(len(states), q["other"])
+    for block, names in blocks.items():
+        for n in names:
+            if n in states:
+                std[states.index(n)] = q[block]
+    return np.diag(std**2)
+
+
+@dataclass
+class KalmanFilter:
+    """Steady-state discrete Kalman filter over `states` of the design model."""
+
+    design: DesignModel
+    states: list[str]
+    measurement: MeasurementModel
+    L: np.ndarray  # correction gain
+    P: np.ndarray  # prior covariance (steady state)
+    A: np.ndarray
+    B: np.ndarray
+    estimate: np.ndarray = field(default=None)  # s_k before the correction (prior)
+
+    @classmethod
+    def build(cls, design: DesignModel, mocap: MotionCapture | None = None,
+              noise: dict | None = None, process: dict | None = None) -> KalmanFilter:
+        states = [n for n in design.states if mocap is not None or n not in POSITION]
+        meas = measurement_model(design, states, mocap, noise)
+        idx = design.index(states)
+        A, B = design.Phi[np.ix_(idx, idx)], design.Gamma[idx, :]
+        Q = process_covariance(design, states, process)
+        R = np.diag(meas.std**2)
+        P = scipy.linalg.solve_discrete_are(A.T, meas.C.T, Q, R)
+        L = P @ meas.C.T @ np.linalg.inv(meas.C @ P @ meas.C.T + R)
+        return cls(design=design, states=states, measurement=meas, L=L, P=P, A=A, B=B,
+                   estimate=np.zeros(len(states)))
+
+    def reset(self, estimate=None) -> None:
+        self.estimate = np.zeros(len(self.states)) if estimate is None else np.asarray(
+            estimate, float).copy()
+
+    def update(self, y: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Correct s_k with wingbeat k's readings y (measurement.names) under its command v,
+        predict s_{k+1}; returns the prediction (also kept as the next prior)."""
+        m = self.measurement
+        innovation = y - m.y0 - m.C @ self.estimate - m.D @ v
+        corrected = self.estimate + self.L @ innovation
+        self.estimate = self.A @ corrected + self.B @ v
+        return self.estimate
+
+    def full(self, estimate: np.ndarray | None = None) -> np.ndarray:
+        """An estimate over the design's whole s (the states the filter leaves out at 0)."""
+        s = np.zeros(len(self.design.states))
+        s[self.design.index(self.states)] = self.estimate if estimate is None else estimate
+        return s

@@ -1,0 +1,105 @@
+"""Controllers at the wingbeat rate behind one small interface, and the LQR.
+
+A controller is called once per wingbeat, at the wingbeat boundary:
+
+    v = controller.step(estimate, reference)
+
+estimate and reference are deviations s from the hover orbit in the design model's state
+(ocp.design.DesignModel.states; the controller picks the entries it uses), v the command's
+control axes (rad) for the next wingbeat. `reset()` forgets any internal state (warm starts);
+`warm_start(...)` where a controller has one.
+
+LQR: the discrete Riccati gain of the design model's physical states (body, wings, previous
+command; without position where the feedback has none), v = -K (s - s_ref). Bryson's rule sets
+the weights: each state divided by the deviation one would accept (1 mm, 1 deg, 1 cm/s,
+0.1 rad/s by default; the wings and the previous command unweighted: they are stable or known),
+each control axis by its acceptable size times `input_weight` (the knob that trades recovery
+speed for torque: with the blowfly's 12 % torque headroom at hover it must be large, see
+docs/design-notes.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .design import DesignModel
+
+# acceptable deviations (Bryson's rule), SI
+STATE_SCALES = {"position": 1e-3, "attitude": np.radians(1.0), "velocity": 1e-2,
+                "angular_velocity": 0.1}
+# acceptable size of each control axis (rad): amplitude, offset, angle of attack, timing
+AXIS_SCALES = {"collective_amplitude": np.radians(5), "differential_amplitude": np.radians(5),
+               "collective_offset": np.radians(2), "differential_offset": np.radians(2),
+               "differential_aoa": np.radians(5), "differential_rotation_phase": np.radians(10)}
+BODY_BLOCKS = {"position": ["x", "y", "z"], "attitude": ["roll", "pitch", "yaw"],
+               "velocity": ["vx", "vy", "vz"], "angular_velocity": ["wx", "wy", "wz"]}
+
+
+class Controller:
+    """The interface every wingbeat-rate controller has."""
+
+    name = "controller"
+
+    def reset(self) -> None:
+        """Forget internal state (warm starts, integrators)."""
+
+    def warm_start(self, *args) -> None:
+        """Seed the next solve (controllers that solve an optimisation)."""
+
+    def step(self, estimate: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        raise NotImplementedError
+
+
+@dataclass
+class Weights:
+    Q: np.ndarray
+    R: np.ndarray
+    states: list[str]
+
+
+def bryson_weights(design: DesignModel, position: bool = True, input_weight: float = 30.0,
+                   state_scales: dict | None = None) -> Weights:
+    """Diagonal Q over the design's physical states (position only where position=True) and R
+    over the control axes, by Bryson's rule (module docstring)."""
+    scales = {**STATE_SCALES, **(state_scales or {})}
+    states = design.physical(position)
+    q = np.zeros(len(states))
+    for block, names in BODY_BLOCKS.items():
+        for n in names:
+            if n in states:
+                q[states.index(n)] = 1.0 / scales[block] ** 2
+    r = np.array([input_weight / AXIS_SCALES[a] ** 2 for a in design.axes])
+    return Weights(Q=np.diag(q), R=np.diag(r), states=states)
+
+
+class LQR(Controller):
+    """v = -K (s - s_ref) on the design model's physical states."""
+
+    name = "lqr"
+
+    def __init__(self, design: DesignModel, weights: Weights | None = None,
+                 position: bool = True, input_weight: float = 30.0):
+        self.design = design
+        self.weights = weights or bryson_weights(design, position, input_weight)
+        self.idx = design.index(self.weights.states)
+        A = design.Phi[np.ix_(self.idx, self.idx)]
+        B = design.Gamma[self.idx, :]
+        Q, R = self.weights.Q, self.weights.R
+        P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+        self.K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        self.P = P  # the cost-to-go: the terminal cost of an MPC with the same weights
+        self.closed_loop_design = A - B @ self.K
+
+    @property
+    def spectral_radius(self) -> float:
+        """Of the closed loop on the design model itself."""
+        return float(np.max(np.abs(np.linalg.eigvals(self.closed_loop_design))))
+
+    def step(self, estimate, reference=None):
+        e = np.asarray(estimate, float)[self.idx]
+        if reference is not None:
+            e = e - np.asarray(reference, float)[self.idx]
+        return -self.K @ e

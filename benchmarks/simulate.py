@@ -21,6 +21,18 @@ RK4 run is made for the agreement check and its time is printed too.
 
 Build and compile times are measured separately (the C compile uses a fresh temporary cache
 unless --cached). Timings are the best of a few repeats.
+
+Two costs a closed loop pays are measured too:
+
+  (g) Simulator.step, one wingbeat per call from Python, against the compute of that wingbeat
+      (the compiled wingbeat through a FunctionBuffer bound once, the same state and inputs),
+      and against the same call with DM conversion;
+  (h) the first run of 1000 wingbeats on a new Simulator against a repeated one (a run must not
+      pay for a length it has not seen), with, for reference, what building the mapaccum of the
+      compiled wingbeat for that length costs (how run() worked before it looped over wingbeats).
+
+Run it as a script from the repository (the package installed, e.g. `pip install -e .`):
+Python puts this folder first on the module path, which is how numpy_model is found.
 """
 
 from __future__ import annotations
@@ -32,16 +44,15 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import collections  # noqa: E402
-import importlib.util  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
+import numpy_model as nm  # noqa: E402  (this script's folder)
 import scipy  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
@@ -49,12 +60,10 @@ import vifs_sym as vs  # noqa: E402
 from vifs_sym import integrators  # noqa: E402
 from vifs_sym.integrators import Simulator  # noqa: E402
 
-_spec = importlib.util.spec_from_file_location(
-    "numpy_model", Path(__file__).resolve().parent / "numpy_model.py")
-nm = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(nm)
-
-AIMS = {"compiled_vs_vm": 5.0, "compiled_vs_numpy_rk4": 300.0, "real_time_factor": 100.0}
+# (aim, sense): reached >= aim, or reached <= aim
+AIMS = {"compiled_vs_vm": (5.0, ">="), "compiled_vs_numpy_rk4": (300.0, ">="),
+        "real_time_factor": (100.0, ">="), "step_overhead_us": (5.0, "<="),
+        "first_vs_repeated_run_1000": (1.5, "<=")}
 TRANSCENDENTAL = {"SIN", "COS", "TAN", "ASIN", "ACOS", "ATAN", "ATAN2", "TANH", "EXP", "LOG",
                   "SQRT", "POW", "CONSTPOW"}
 
@@ -118,7 +127,7 @@ def run(args) -> dict:
     vm = Simulator(m, S, compiled=False)
     t_vm_build = time.perf_counter() - t0
     t0 = time.perf_counter()
-    sim.run(n_beats, check=False)  # builds the run-length mapaccum, loads the library
+    sim.run(n_beats, check=False)  # the first run (nothing is built per run length)
     t_first = time.perf_counter() - t0
     u0, P = m.u0, nm.params_from_insect(ins)
 
@@ -185,6 +194,21 @@ def run(args) -> dict:
                               "states": ms.nx, "outputs": ms.output.size,
                               "sx_ops_step": sim_step_ops(ss), "build_and_compile_s": t_build}
 
+    # --- (g) one wingbeat per call, (h) first and repeated runs of 1000 wingbeats ----------------
+    log("(g) Simulator.step against the compute of one wingbeat ...")
+    closed_loop = step_costs(sim, args.repeats)
+    log("(h) first run of 1000 wingbeats against a repeated one ...")
+    first_vs_repeated = first_and_repeated_run(m, S, 1000, args.repeats)
+    log("divergence check: checked against unchecked runs of the held body ...")
+    _, held_sim, _, _ = held_run([])  # held at hover: a checked run does not stop
+    x_held = held_sim.model.x0.copy()
+    x_held[held_sim.model.state.index("z")] = 0.1
+    t_check = interleaved_best(
+        {"checked": lambda: held_sim.run(n_beats, x0=x_held),
+         "unchecked": lambda: held_sim.run(n_beats, x0=x_held, check=False)},
+        {"checked": 1, "unchecked": 1}, 3 * args.repeats)  # a small difference: more rounds
+    check_cost = t_check["checked"] / t_check["unchecked"]
+
     # --- where the time goes ----------------------------------------------------------------------
     log("diagnostics: operation counts, trajectory independence ...")
     step_ops = op_counts(sim.step_function)
@@ -209,7 +233,9 @@ def run(args) -> dict:
     rtf = {k: sim_seconds / v for k, v in wall.items()}
     reached = {"compiled_vs_vm": ratios["compiled_vs_vm"],
                "compiled_vs_numpy_rk4": ratios["compiled_vs_numpy_rk4"],
-               "real_time_factor": rtf["compiled"]}
+               "real_time_factor": rtf["compiled"],
+               "step_overhead_us": closed_loop["overhead_us"]["step"],
+               "first_vs_repeated_run_1000": first_vs_repeated["first_vs_repeated"]}
     if tmp is not None:
         tmp.cleanup()
     return {
@@ -232,8 +258,9 @@ def run(args) -> dict:
         "per_step_us": {k: v * 1e6 for k, v in per_step.items()},
         "real_time_factor": rtf,
         "ratios": ratios,
-        "aims": {k: {"aim": AIMS[k], "reached": reached[k], "met": reached[k] >= AIMS[k]}
-                 for k in AIMS},
+        "aims": {k: {"aim": aim, "sense": sense, "reached": reached[k],
+                     "met": reached[k] >= aim if sense == ">=" else reached[k] <= aim}
+                 for k, (aim, sense) in AIMS.items()},
         "solve_ivp": {"steps": ivp_steps, "rhs_evaluations": int(sol.nfev),
                       "rhs_per_step": sol.nfev / ivp_steps, "status": sol.message},
         "numpy_rhs_us": t_rk4_short / (4 * n_np) * 1e6,
@@ -249,6 +276,9 @@ def run(args) -> dict:
         "states_only": {"wall_s": t_states, "real_time_factor": sim_seconds / t_states,
                         "vs_numpy_rk4": wall["numpy_rk4"] / t_states},
         "sensors": sensor_runs,
+        "closed_loop_step": closed_loop,
+        "first_vs_repeated_run_1000": first_vs_repeated,
+        "divergence_check_cost_vs_unchecked": check_cost,
         "diagnostics": {
             "sx_ops_step_with_outputs": arithmetic_split(step_ops),
             "sx_ops_dynamics": arithmetic_split(dyn_ops),
@@ -258,6 +288,93 @@ def run(args) -> dict:
             "trajectory_independence": segments,
         },
     }
+
+
+def interleaved_best(calls: dict, n_calls: dict, rounds: int) -> dict:
+    """Best time per call of each callable, the callables taking turns in every round, so that
+    a slow spell of the (shared) machine hits all of them alike."""
+    best = dict.fromkeys(calls, float("inf"))
+    for _ in range(rounds):
+        for k, fn in calls.items():
+            t0 = time.perf_counter()
+            for _ in range(n_calls[k]):
+                fn()
+            best[k] = min(best[k], (time.perf_counter() - t0) / n_calls[k])
+    return best
+
+
+def step_costs(sim, repeats) -> dict:
+    """(g) The per-call cost of Simulator.step over the compute of the same wingbeat.
+
+    The compute is the compiled wingbeat evaluated through a FunctionBuffer bound once to NumPy
+    arrays holding the same state and inputs (the least a call from Python can cost). Every call
+    below integrates the same wingbeat: from rest at t = 0 with the nominal input."""
+    m, S, beat = sim.model, sim.steps_per_beat, sim.beat
+    x, u, p = m.x0.copy(), m.u0, m.p0
+    h = 1.0 / (p[m.param.index("frequency")] * S)
+    U = np.ascontiguousarray(np.broadcast_to(u, (S, m.nu)))
+    args = [x, U, p.copy(), np.zeros(1), np.array([h])]
+    results = [np.empty(beat.nnz_out(i)) for i in range(beat.n_out())]
+    buf, compute = beat.buffer()
+    for i, a in enumerate(args):
+        buf.set_arg(i, memoryview(a))
+    for i, r in enumerate(results):
+        buf.set_res(i, memoryview(r))
+    sim.step(x)
+    compute()
+    assert np.array_equal(results[0], sim.step(x))  # the same wingbeat
+    U_dm = ca.DM(U.T)
+    calls = {
+        "compute": compute,
+        "step": lambda: sim.step(x),
+        "step_u_p_t0": lambda: sim.step(x, u, p, 0.0),
+        "step_checked": lambda: sim.step(x, check=True),
+        "dm_call": lambda: beat(x, U_dm, p, 0.0, h)[0].full(),
+    }
+    n_calls = dict.fromkeys(calls, 200)
+    n_calls["dm_call"] = 50
+    best = interleaved_best(calls, n_calls, max(5, repeats))
+    us = {k: v * 1e6 for k, v in best.items()}
+    return {"steps_per_beat": S, "per_call_us": us,
+            "overhead_us": {k: us[k] - us["compute"] for k in calls if k != "compute"}}
+
+
+def first_and_repeated_run(m, S, n_beats, repeats) -> dict:
+    """(h) run(n_beats) on a new Simulator, first call and best of repeats; and, for reference,
+    building and calling the mapaccum of the compiled wingbeat over n_beats once."""
+    sim = Simulator(m, S)  # the library comes from the compile cache
+    x0 = np.zeros(m.nx)
+    t0 = time.perf_counter()
+    first = sim.run(n_beats, x0=x0, check=False)
+    t_first = time.perf_counter() - t0
+    t_repeat, again = best_of(lambda: sim.run(n_beats, x0=x0, check=False), max(3, repeats // 2))
+    assert np.array_equal(first.x, again.x)
+    N, nu = n_beats * S, m.nu
+    h = 1.0 / (m.p0[m.param.index("frequency")] * S)
+    t0 = time.perf_counter()
+    acc = sim.beat.mapaccum(n_beats)
+    t_build = time.perf_counter() - t0
+    args = [x0, np.ascontiguousarray(np.broadcast_to(m.u0, (N, nu))),
+            np.ascontiguousarray(np.broadcast_to(m.p0, (n_beats, m.param.size))),
+            h * S * np.arange(n_beats), np.full(n_beats, h)]
+    results = [np.empty(acc.nnz_out(i)) for i in range(acc.n_out())]
+    buf, evaluate = acc.buffer()
+    for i, a in enumerate(args):
+        buf.set_arg(i, memoryview(a))
+    for i, r in enumerate(results):
+        buf.set_res(i, memoryview(r))
+    t0 = time.perf_counter()
+    evaluate()
+    t_acc_first = time.perf_counter() - t0
+    t_acc, _ = best_of(evaluate, max(3, repeats // 2))
+    same = np.array_equal(results[1].reshape(N, m.nx), first.x[1:])
+    return {"wingbeats": n_beats, "first_s": t_first, "repeated_s": t_repeat,
+            "first_vs_repeated": t_first / t_repeat,
+            "result_mb": (first.t.nbytes + first.x.nbytes + first.y.nbytes) / 1e6,
+            "mapaccum_per_length": {"build_s": t_build, "first_call_s": t_acc_first,
+                                    "repeated_call_s": t_acc,
+                                    "first_vs_repeated_run": (t_build + t_acc_first) / t_repeat,
+                                    "bitwise_same_states": bool(same)}}
 
 
 def sim_step_ops(sim) -> int:
@@ -301,7 +418,7 @@ def report(r: dict) -> str:
         f"{ra['compiled_vs_numpy_rk4']:.0f}x",
     ]
     for k, v in r["aims"].items():
-        lines.append(f"  aim {k:24s} >= {v['aim']:5.0f}: reached {v['reached']:8.1f}  "
+        lines.append(f"  aim {k:26s} {v['sense']} {v['aim']:5.1f}: reached {v['reached']:8.2f}  "
                      f"{'met' if v['met'] else 'NOT met'}")
     lines += [
         "",
@@ -322,7 +439,29 @@ def report(r: dict) -> str:
                      f"{v['states']:4d} states {v['outputs']:4d} outputs, "
                      f"{v['sx_ops_step']} SX ops per step, build+compile "
                      f"{v['build_and_compile_s']:.1f} s")
+    cl, fr = r["closed_loop_step"], r["first_vs_repeated_run_1000"]
+    pc, ov, ma = cl["per_call_us"], cl["overhead_us"], fr["mapaccum_per_length"]
     lines += [
+        f"    divergence check (every {Simulator.CHECK_BEATS} wingbeats), held run: "
+        f"x{r['divergence_check_cost_vs_unchecked']:.3f} of unchecked",
+        "",
+        f"(g) one wingbeat ({cl['steps_per_beat']} steps) per call from Python, best of "
+        f"interleaved rounds: compute {pc['compute']:.1f} us (FunctionBuffer bound once)",
+        f"    Simulator.step(x)                {pc['step']:7.1f} us  overhead "
+        f"{ov['step']:+6.2f} us ({ov['step'] / pc['compute']:.1%} of the compute)",
+        f"    Simulator.step(x, u, p, t0)      {pc['step_u_p_t0']:7.1f} us  overhead "
+        f"{ov['step_u_p_t0']:+6.2f} us",
+        f"    Simulator.step(x, check=True)    {pc['step_checked']:7.1f} us  overhead "
+        f"{ov['step_checked']:+6.2f} us",
+        f"    Function call with DM conversion {pc['dm_call']:7.1f} us  overhead "
+        f"{ov['dm_call']:+6.2f} us",
+        f"(h) {fr['wingbeats']} wingbeats: first run {fr['first_s'] * 1e3:.1f} ms, repeated "
+        f"{fr['repeated_s'] * 1e3:.1f} ms: x{fr['first_vs_repeated']:.2f} (the first also "
+        f"touches {fr['result_mb']:.0f} MB of fresh result memory); for reference, a "
+        f"mapaccum per run length: build {ma['build_s']:.2f} s + first call "
+        f"{ma['first_call_s']:.2f} s = x{ma['first_vs_repeated_run']:.0f} of the repeated run "
+        f"(repeated call {ma['repeated_call_s'] * 1e3:.1f} ms, states bitwise the same: "
+        f"{ma['bitwise_same_states']})",
         "",
         "where the compiled time goes:",
         f"  SX ops per step (RK4 = 4 rhs + outputs y, after CSE): "

@@ -203,7 +203,8 @@ class Simulator:
     what a closed loop that needs only the state wants; runs are then about a third faster."""
 
     # A checked run looks for divergence every CHECK_BEATS wingbeats: at most that many
-    # wingbeats of garbage are integrated, and the check costs ~1 % of the run.
+    # wingbeats of garbage are integrated, and the check costs ~0.5 us per wingbeat, 1-3 % of
+    # the blowfly's (benchmarks/simulate.py).
     CHECK_BEATS = 10
 
     def __init__(self, model, steps_per_beat: int = 40, method: str = "rk4",

@@ -2,11 +2,12 @@
 
 `run_maneuver_study(insect, kind, ...)` computes the hover trim (ocp.trim.hover_trim) and the
 full model's periodic hover orbit (ocp.trim.periodic_orbit), solves the maneuver on the
-averaged model (ocp.maneuver: minimum time unless n_beats is given), verifies it outside the
-optimiser, and plays its per-wingbeat kinematics open loop on the full flapping model from the
-orbit's state at phase 0, with the orbit's own hover kinematics as the baseline.
-`format_maneuver` turns the ManeuverReport into text, `maneuver_figure` draws the averaged
-optimum beside the full-model playback (Agg canvas, like analysis.plots).
+averaged model (ocp.maneuver; ocp.maneuver_search for minimum time, unless n_beats is given),
+verifies it outside the optimiser (ocp.maneuver_verify), and plays its per-wingbeat kinematics
+open loop on the full flapping model from the orbit's state at phase 0, with the orbit's own
+hover kinematics as the baseline (ocp.maneuver_playback). `format_maneuver` turns the
+ManeuverReport into text, `maneuver_figure` draws the averaged optimum beside the full-model
+playback (Agg canvas, like analysis.plots).
 """
 
 from __future__ import annotations
@@ -18,13 +19,12 @@ import numpy as np
 from matplotlib.figure import Figure
 
 import vifs_sym as vs
-from ocp.maneuver import (
-    CONTROL_PARAMS,
-    Maneuver,
-    ManeuverProblem,
-    ManeuverResult,
-    Playback,
-)
+from ocp.maneuver import Maneuver, ManeuverProblem, ManeuverResult
+from ocp.maneuver_playback import Playback, playback
+from ocp.maneuver_search import minimum_time
+from ocp.maneuver_verify import verify
+from vifs_sym.body import BODY
+from vifs_sym.controls import CONTROL_PARAMS, control_layout
 
 from .plots import LEFT, RIGHT, _figure
 
@@ -64,13 +64,13 @@ def run_maneuver_study(insect: vs.Insect | str, kind: str, size: float | None = 
     problem = ManeuverProblem(ins, tr.u, tr.x, **problem_options)
     man = Maneuver.standard(kind, ins, size)
     if n_beats is None:
-        res = problem.minimum_time(man, n_guess=n_guess or N_GUESS[kind])
+        res = minimum_time(problem, man, n_guess=n_guess or N_GUESS[kind])
     else:
         res = problem.solve(man, n_beats)
+        verify(problem, res)
     orb = periodic_orbit(ins, tr, steps_per_beat=steps_per_beat) if orbit else None
-    pb = problem.playback(res, x0=None if orb is None else orb.x0,
-                          u_hover_full=None if orb is None else orb.u,
-                          steps_per_beat=steps_per_beat)
+    pb = playback(problem, res, x0=None if orb is None else orb.x0,
+                  u_hover_full=None if orb is None else orb.u, steps_per_beat=steps_per_beat)
     opts = {"n_phase": problem.n_phase, "torque_phases": problem.torque_phases,
             "degree": problem.degree, "max_tilt_rad": problem.max_tilt,
             "max_rate_rad_per_s": problem.max_rate, "size": size, "n_beats": n_beats}
@@ -149,22 +149,23 @@ def maneuver_figure(report: ManeuverReport) -> Figure:
     fig = _figure(9.5, 8.0)
     ax_p, ax_a, ax_z, ax_t = fig.subplots(4, 1, sharex=True)
     colors = ("tab:red", "tab:green", "tab:blue")
-    for i, (name, c) in enumerate(zip(("x", "y", "z"), colors, strict=True)):
-        ax_p.plot(t_ms, pb.x_full[:, i] * 1e3, color=c, lw=1.4, label=f"{name}, full model")
-        ax_p.plot(t_ms, pb.x_avg[:, i] * 1e3, color=c, lw=1.2, ls="--",
+    for name, c in zip(("x", "y", "z"), colors, strict=True):
+        ax_p.plot(t_ms, BODY.get(pb.x_full, name) * 1e3, color=c, lw=1.4,
+                  label=f"{name}, full model")
+        ax_p.plot(t_ms, BODY.get(pb.x_avg, name) * 1e3, color=c, lw=1.2, ls="--",
                   label=f"{name}, averaged optimum")
-    for i, (name, c) in enumerate(zip(("roll", "pitch", "yaw"), colors, strict=True)):
-        ax_a.plot(t_ms, np.degrees(pb.x_full[:, 3 + i]), color=c, lw=1.4,
+    for name, c in zip(("roll", "pitch", "yaw"), colors, strict=True):
+        ax_a.plot(t_ms, np.degrees(BODY.get(pb.x_full, name)), color=c, lw=1.4,
                   label=f"{name}, full")
-        ax_a.plot(t_ms, np.degrees(pb.x_avg[:, 3 + i]), color=c, lw=1.2, ls="--",
+        ax_a.plot(t_ms, np.degrees(BODY.get(pb.x_avg, name)), color=c, lw=1.2, ls="--",
                   label=f"{name}, averaged")
     edges = r.t * 1e3
     pcolors = ("tab:purple", "tab:brown", "tab:olive", "tab:cyan")
-    for j, (name, c) in enumerate(zip(CONTROL_PARAMS, pcolors, strict=True)):
-        for w, ls, lw in ((0, "-", 1.8), (1, "--", 1.1)):
-            vals = np.degrees(r.z[:, 4 * w + j])
-            ax_z.stairs(vals, edges, color=c, ls=ls, lw=lw,
-                        label=f"{name}, {'left' if w == 0 else 'right'}")
+    controls = control_layout()
+    for name, c in zip(CONTROL_PARAMS, pcolors, strict=True):
+        for wing, ls, lw in (("left", "-", 1.8), ("right", "--", 1.1)):
+            vals = np.degrees(controls.get(r.z, f"{name}_{wing}"))
+            ax_z.stairs(vals, edges, color=c, ls=ls, lw=lw, label=f"{name}, {wing}")
     per_beat = np.array(r.verification.get("peak_torque_ratio_along_trajectory", r.torque_ratio))
     ax_t.stairs(per_beat * r.torque_limit * 1e6, edges, color=LEFT, lw=1.6,
                 label="averaged optimum (256 phases along the trajectory)")

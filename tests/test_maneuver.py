@@ -1,4 +1,5 @@
-"""Maneuvers of the averaged model from hover to hover (ocp.maneuver), played on the full model.
+"""Maneuvers of the averaged model from hover to hover (ocp.maneuver, ocp.maneuver_search),
+verified (ocp.maneuver_verify) and played on the full model (ocp.maneuver_playback).
 
 Independent checks: the end state against the requested target; every wingbeat's actuator input
 recomputed over 512 phases by the prescribed model's inverse dynamics (vifs_sym.averaging
@@ -19,7 +20,14 @@ import numpy as np
 import pytest
 
 import vifs_sym as vs
-from ocp.maneuver import TORQUES, Maneuver, ManeuverError, ManeuverProblem
+from ocp.maneuver import TORQUE_OUTPUTS, Maneuver, ManeuverError, ManeuverProblem
+from ocp.maneuver_playback import playback
+from ocp.maneuver_search import minimum_time
+from ocp.maneuver_verify import verify
+from vifs_sym.body import BODY
+from vifs_sym.kinematics import kinematics_layout
+
+KIN = kinematics_layout()
 
 
 @pytest.fixture(scope="module")
@@ -29,15 +37,17 @@ def problem(blowfly, trim):
 
 @pytest.fixture(scope="module")
 def hop(problem, blowfly):
-    """Three wing lengths (33 mm) sideways in 40 wingbeats, minimum effort."""
-    return problem.solve(Maneuver.standard("hop", blowfly), 40)
+    """Three wing lengths (33 mm) sideways in 40 wingbeats, minimum effort, verified."""
+    res = problem.solve(Maneuver.standard("hop", blowfly), 40)
+    verify(problem, res)
+    return res
 
 
 @pytest.fixture(scope="module")
 def climb(problem, blowfly):
     """One wing length (11 mm) up in minimum time."""
-    return problem.minimum_time(Maneuver.standard("climb", blowfly, blowfly.wing.length),
-                                n_guess=10)
+    return minimum_time(problem, Maneuver.standard("climb", blowfly, blowfly.wing.length),
+                        n_guess=10)
 
 
 def _report(name, res):
@@ -53,15 +63,15 @@ def _independent_peak_torque(model, res, k, limit, n=512):
     y = model.function.map(n).call({"x": X.T, "u": np.tile(res.u[k][:, None], (1, n)),
                                     "p": np.tile(model.p0[:, None], (1, n)),
                                     "t": t[None, :]})["y"].full()
-    sel = [model.output.index(c) for c in TORQUES]
-    return float(np.max(np.abs(y[sel]))) / limit
+    return float(np.max(np.abs(model.output.get(y.T, TORQUE_OUTPUTS)))) / limit
 
 
 def _check_inside_limits(problem, res, ins):
     model = vs.FlightModel(ins, drive="prescribed")
     lo, hi = model.input_bounds()
     assert np.all(res.u >= lo - 1e-6) and np.all(res.u <= hi + 1e-6)
-    a, o = res.u[:, [0, 6]], res.u[:, [1, 7]]
+    a = KIN.get(res.u, ["amplitude_left", "amplitude_right"])
+    o = KIN.get(res.u, ["offset_left", "offset_right"])
     assert np.max(a / 2 + np.abs(o)) <= ins.limits.stroke_max + 1e-9
     peaks = [_independent_peak_torque(model, res, k, ins.actuator.torque_limit)
              for k in range(res.n_beats)]
@@ -75,15 +85,15 @@ def test_hop_reaches_the_target_inside_the_limits(problem, hop, blowfly, trim):
     ranges and need less than the torque limit at every one of 512 phases."""
     _report("hop 33 mm in 40 wingbeats", hop)
     target = Maneuver.standard("hop", blowfly).end_state(trim.x)
-    assert target[1] == pytest.approx(3 * blowfly.wing.length)
+    assert BODY.get(target, "y") == pytest.approx(3 * blowfly.wing.length)
     np.testing.assert_allclose(hop.x[-1], target, atol=1e-9)
     np.testing.assert_allclose(hop.x[0], trim.x, atol=1e-12)
     assert hop.residuals["max_violation"] < 1e-6
     assert hop.verification["inside_torque_limit"] and hop.verification["inside_stroke_limit"]
     _check_inside_limits(problem, hop, blowfly)
     # a sideways hop needs roll (to tilt the lift) and nothing longitudinal of size
-    assert np.max(np.abs(hop.x[:, 3])) > math.radians(5)
-    assert np.max(np.abs(hop.x[:, 0])) < 0.02 * hop.x[-1, 1]
+    assert np.max(np.abs(BODY.get(hop.x, "roll"))) > math.radians(5)
+    assert np.max(np.abs(BODY.get(hop.x, "x"))) < 0.02 * BODY.get(hop.x[-1], "y")
 
 
 def test_hop_survives_resimulation_with_finer_quadrature(hop, blowfly):
@@ -113,7 +123,7 @@ def test_minimum_time_climb(problem, climb, blowfly):
     np.testing.assert_allclose(climb.x[-1], target, atol=1e-9)
     _check_inside_limits(problem, climb, blowfly)
     # a straight climb stays mirror-symmetric: no roll, yaw or sideways motion
-    assert np.max(np.abs(climb.x[:, [1, 3, 5]])) < 1e-8
+    assert np.max(np.abs(BODY.get(climb.x, ["y", "roll", "yaw"]))) < 1e-8
 
 
 def test_yaw_turn_by_coning(problem, blowfly):
@@ -121,11 +131,16 @@ def test_yaw_turn_by_coning(problem, blowfly):
     level, at rest, at its start; on the way it rolls and pitches (the cone that turns it,
     see ocp/maneuver.py), inside every limit."""
     res = problem.solve(Maneuver.standard("yaw", blowfly, math.radians(30)), 30)
+    verify(problem, res)
     _report("yaw 30 deg in 30 wingbeats", res)
-    assert res.x[-1, 5] - res.x[0, 5] == pytest.approx(math.radians(30), abs=1e-9)
-    np.testing.assert_allclose(res.x[-1, :5], problem.x_hover[:5], atol=1e-9)
-    assert np.max(np.abs(res.x[:, 3])) > math.radians(5)
-    assert np.max(np.abs(res.x[:, 4] - problem.x_hover[4])) > math.radians(5)
+    yaw = BODY.get(res.x, "yaw")
+    assert yaw[-1] - yaw[0] == pytest.approx(math.radians(30), abs=1e-9)
+    back = ["position", "roll", "pitch"]  # where it started, level
+    np.testing.assert_allclose(BODY.get(res.x[-1], back), BODY.get(problem.x_hover, back),
+                               atol=1e-9)
+    assert np.max(np.abs(BODY.get(res.x, "roll"))) > math.radians(5)
+    pitch = BODY.get(res.x, "pitch") - BODY.get(problem.x_hover, "pitch")
+    assert np.max(np.abs(pitch)) > math.radians(5)
     _check_inside_limits(problem, res, blowfly)
     v = res.verification
     print("resimulated final attitude error", v["resim_final_attitude_error_rad"])
@@ -140,7 +155,8 @@ def test_infeasible_requests_name_the_constraint(problem, blowfly, trim):
     with pytest.raises(ManeuverError, match="body rates"):
         problem.solve(Maneuver.standard("yaw", blowfly), 1)
     wide = trim.u.copy()
-    wide[[0, 6]] = math.radians(130)  # a hover stroke this wide needs ~14 uN m at the thorax
+    # a hover stroke this wide needs ~14 uN m at the thorax
+    KIN.set(wide, ["amplitude_left", "amplitude_right"], math.radians(130))
     with pytest.raises(ManeuverError, match="actuator torque limit.*hover"):
         ManeuverProblem(blowfly, wide, trim.x).solve(Maneuver.standard("climb", blowfly), 20)
     with pytest.raises(ManeuverError, match="torque limit; it needs at least") as e:
@@ -156,12 +172,13 @@ def test_playback_of_staying_replays_the_periodic_orbit(problem, blowfly, orbit)
     stay = problem.solve(Maneuver("hop"), 6)
     np.testing.assert_allclose(stay.z, np.tile(stay.z[0], (6, 1)), atol=1e-8)
     np.testing.assert_allclose(stay.z[0], problem.z_hover, atol=1e-3)
-    pb = problem.playback(stay, x0=orbit.x0, u_hover_full=orbit.u)
+    pb = playback(problem, stay, x0=orbit.x0, u_hover_full=orbit.u)
     ends = pb.x_full[::pb.steps_per_beat]
     print("\nstaying: z - z_trim", stay.z[0] - problem.z_hover,
           "\nmax |x - orbit| at the wingbeat ends", np.max(np.abs(ends - orbit.x0), axis=0))
-    assert np.max(np.abs(ends[:, :3] - orbit.x0[:3])) < 1e-3 * blowfly.wing.length
-    assert np.max(np.abs(ends[:, 3:6] - orbit.x0[3:6])) < math.radians(0.05)
+    dx = ends - orbit.x0
+    assert np.max(np.abs(BODY.get(dx, "position"))) < 1e-3 * blowfly.wing.length
+    assert np.max(np.abs(BODY.get(dx, "attitude"))) < math.radians(0.05)
 
 
 def test_playback_of_a_climb_follows_the_averaged_prediction(problem, climb, orbit, blowfly):
@@ -171,14 +188,14 @@ def test_playback_of_a_climb_follows_the_averaged_prediction(problem, climb, orb
     rides the torque limit with its largest input changes, and the hover's pitch mode is
     unstable: whatever the averaging misses in pitch grows unopposed (no controller yet). The
     report carries the final and per-wingbeat deviations."""
-    pb = problem.playback(climb, x0=orbit.x0, u_hover_full=orbit.u)
+    pb = playback(problem, climb, x0=orbit.x0, u_hover_full=orbit.u)
     d = pb.to_dict()
     json.dumps(d)
     print("\nclimb playback final deviation", d["final_deviation"])
     print("climb playback last wingbeat-mean deviation", d["final_beat_mean_deviation"])
     assert len(d["beat_mean_deviation"]["position_m"]) == climb.n_beats
     assert pb.final_beat_mean_deviation["position_m"] < 0.5 * blowfly.wing.length
-    assert pb.beat_mean_full[-1, 2] > 0.5 * blowfly.wing.length
+    assert BODY.get(pb.beat_mean_full[-1], "z") > 0.5 * blowfly.wing.length
     assert pb.peak_torque_ratio > 0.8
 
 
@@ -186,7 +203,7 @@ def test_hop_playback_reports_the_drift(problem, hop, orbit):
     """The hop played open loop: the deviation is reported for every group and grows over the
     maneuver (the lateral dynamics of hover are unstable, and the averaged model's lateral modes
     are the poor ones)."""
-    pb = problem.playback(hop, x0=orbit.x0, u_hover_full=orbit.u)
+    pb = playback(problem, hop, x0=orbit.x0, u_hover_full=orbit.u)
     dev = pb.beat_mean_deviation["position_m"]
     print("\nhop playback final deviation", pb.final_deviation)
     assert set(pb.final_deviation) == {"position_m", "attitude_rad", "velocity_m_per_s",

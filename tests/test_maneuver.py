@@ -110,6 +110,17 @@ def test_hop_survives_resimulation_with_finer_quadrature(hop, blowfly):
     assert v["resim_final_attitude_error_rad"] < math.radians(0.3)
 
 
+def test_correction_rounds_resolve_one_nlp(problem, hop):
+    """The corrections change only the NLP's parameters (the quadrature bias) and bounds (the
+    torque samples'): every round re-solves the NLP made for the first one, with the cold
+    solver's and one warm-start solver, however many rounds there are."""
+    s = hop.solves[-1]
+    assert s["corrections"] >= 1
+    oc = problem.transcription(40, "effort")
+    assert oc.transcriptions == 1 and oc.solver_builds == s["solver_builds"] == 2
+    assert np.any(oc.p_point != 0)  # the last round's quadrature bias is in it
+
+
 def test_minimum_time_climb(problem, climb, blowfly):
     """Minimum time: the free-time problem converges to T*, the maneuver is flown in
     n = ceil(T*) whole wingbeats (n - 1 < T* is too short for the averaged model), and the

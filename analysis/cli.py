@@ -543,6 +543,157 @@ def cmd_maneuver(args) -> int:
     return EXIT_OK
 
 
+# units of --start: what a person quotes for each state
+_START_UNITS = {**{n: (math.pi / 180, "deg") for n in ("roll", "pitch", "yaw")},
+                **{n: (1e-3, "mm") for n in ("x", "y", "z")},
+                **{n: (1e-2, "cm/s") for n in ("vx", "vy", "vz")},
+                **{n: (1.0, "rad/s") for n in ("wx", "wy", "wz")}}
+
+
+def _key_values(option: str, text: str, known: dict) -> dict[str, float]:
+    """'a=1,b=2' -> {'a': 1.0, 'b': 2.0}, every key one of `known`, every value finite."""
+    out = {}
+    for item in text.split(","):
+        key, eq, raw = item.partition("=")
+        key = key.strip()
+        if not eq or key not in known:
+            raise UsageError(f"{option}: {item.strip()!r} is not of the form KEY=VALUE with KEY "
+                             f"one of {', '.join(known)}")
+        try:
+            value = float(raw)
+        except ValueError:
+            raise UsageError(f"{option}: {key} = {raw.strip()!r} is not a number; expected "
+                             f"{known[key]}") from None
+        if not math.isfinite(value):
+            raise UsageError(f"{option}: {key} = {raw.strip()} is not usable; expected a finite "
+                             f"number ({known[key]})")
+        out[key] = value
+    return out
+
+
+def _start(text: str) -> dict[str, float]:
+    """--start roll=15,pitch=15,x=5 (deg, mm, cm/s, rad/s) -> deviations in SI."""
+    known = {n: f"{u} from hover" for n, (_, u) in _START_UNITS.items()}
+    return {k: v * _START_UNITS[k][0] for k, v in _key_values("--start", text, known).items()}
+
+
+def _gust(text: str):
+    """--gust SPEED or speed=..,direction=x|y|z,start=..,duration=.. -> a DiscreteGust."""
+    from vifs_sym.environment import DiscreteGust
+
+    axes = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+    text = text.strip()
+    try:
+        return DiscreteGust(speed=float(text))
+    except ValueError:
+        pass
+    direction = "y"
+    parts = []
+    for item in text.split(","):
+        key, _, raw = item.partition("=")
+        if key.strip() == "direction":
+            direction = raw.strip()
+            if direction not in axes:
+                raise UsageError(f"--gust: direction = {direction!r}; expected x, y or z")
+        else:
+            parts.append(item)
+    kv = _key_values("--gust", ",".join(parts), {"speed": "m/s (peak)", "start": "s",
+                                                 "duration": "s (> 0)"}) if parts else {}
+    if kv.get("duration", 1.0) <= 0:
+        raise UsageError(f"--gust: duration = {kv['duration']}; expected > 0 s")
+    return DiscreteGust(direction=axes[direction], **kv)
+
+
+def _mismatch(text: str) -> dict[str, float]:
+    """--mismatch 0.1 (every one) or mass=0.1,inertia=-0.1,... (relative changes)."""
+    from .closed_loop import MISMATCH_KEYS
+
+    try:
+        x = float(text)
+    except ValueError:
+        kv = _key_values("--mismatch", text, {k: "a relative change, e.g. 0.1 for +10 %"
+                                              for k in MISMATCH_KEYS})
+    else:
+        kv = dict.fromkeys(MISMATCH_KEYS, x)
+    bad = {k: v for k, v in kv.items() if not (math.isfinite(v) and -0.5 < v < 0.5)}
+    if bad:
+        k, v = next(iter(bad.items()))
+        raise UsageError(f"--mismatch: {k} = {v:g}; expected a relative change between -0.5 "
+                         "and 0.5")
+    return kv
+
+
+def _progress(args, what: str):
+    """A tqdm bar on stderr (shown only on a terminal), as a callback (done, total)."""
+    from tqdm import tqdm
+
+    bar = None
+
+    def update(done: int, total: int):
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=total, desc=what, unit="beat", leave=False, file=sys.stderr,
+                       disable=None)
+        bar.n = done
+        bar.refresh()
+        if done >= total:
+            bar.close()
+    return update
+
+
+def cmd_fly(args) -> int:
+    from .closed_loop import ClosedLoop, Scenario
+    from .flight_report import (
+        commands_figure,
+        estimates_figure,
+        flight_figure,
+        format_flight,
+        path_figure,
+    )
+
+    ins = load_insect(args.species, args.set)
+    out = _out_dir(args.out)
+    sc = Scenario(controller=args.controller, design=args.design, feedback=args.feedback,
+                  duration=args.duration, start=_start(args.start), seed=args.seed,
+                  gust=None if args.gust is None else _gust(args.gust),
+                  mismatch={} if args.mismatch is None else _mismatch(args.mismatch),
+                  noise_scale=args.noise)
+    if not args.json:
+        print(f"{PROG}: designing the {sc.controller.upper()} loop ({sc.design} model, "
+              f"{sc.feedback} feedback)...", file=sys.stderr)
+    loop = ClosedLoop(ins, sc)
+    r = loop.fly(progress=_progress(args, "flying"))
+    record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set)}
+    text = format_flight(r)
+    if out is not None:
+        lg = r.log
+        written = [
+            save_figure(out / "flight.png", flight_figure(r), dpi=120),
+            save_figure(out / "path.png", path_figure(r), dpi=120),
+            save_figure(out / "commands.png", commands_figure(r), dpi=120),
+        ]
+        if lg.estimate_names and r.scenario.feedback != "truth":
+            written.append(save_figure(out / "estimates.png", estimates_figure(r), dpi=120))
+        written += [
+            save_npz(out / "flight.npz", t=lg.t, x=lg.x, state_names=np.array(lg.state_names),
+                     estimate=lg.estimate, truth=lg.truth,
+                     estimate_names=np.array(lg.estimate_names), v=lg.v, z=lg.z,
+                     axes=np.array(r.design.axes), torque_commanded=lg.torque_commanded,
+                     torque_applied=lg.torque_applied, saturated=lg.saturated,
+                     power=lg.power, readings=lg.readings,
+                     reading_names=np.array(lg.reading_names), t_fine=lg.t_fine,
+                     x_fine=lg.x_fine, torque_fine=lg.torque_fine,
+                     applied_fine=lg.applied_fine),
+            write_json(out / "flight.json", record),
+        ]
+        text += "\n\nwrote " + ", ".join(str(p) for p in written)
+    _emit(args, record, text)
+    if r.diverged:
+        print(f"{PROG}: error: {r.diverged}", file=sys.stderr)
+        return EXIT_DIVERGED
+    return EXIT_OK
+
+
 def _sensors(spec: str) -> list:
     """--sensors LIST -> sensor objects with their default parameters."""
     from vifs_sym.sensors import make_sensors
@@ -780,6 +931,51 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fly it in N wingbeats at minimum effort instead of minimum time")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plot and JSON here")
     p.set_defaults(func=cmd_maneuver)
+
+    p = sub.add_parser(
+        "fly", parents=[common], help="closed-loop flight: hover recovery under LQR or MPC",
+        description="The main job: the full flapping model with its actuators (flown through "
+                    "the wing-trajectory generator) and sensors, from a disturbed start, "
+                    "controlled once per wingbeat by an LQR or a linear MPC designed on the "
+                    "exact one-wingbeat map (or the averaged model), fed by a Kalman filter on "
+                    "the onboard sensors (ocelli, halteres, compass, optic flow), plus motion "
+                    "capture, or by the true state. Prints the recovery time, final and peak "
+                    "errors, peak torque against the limit, saturated time, power, estimation "
+                    "errors and the speed. The design takes ~30 s with the onboard sensors "
+                    "(linearising the wingbeat map through them), a few seconds with --feedback "
+                    "truth. --out DIR writes flight.png, path.png, commands.png, estimates.png, "
+                    "flight.npz and flight.json. Exit code 3 if the simulation diverges (the "
+                    "data up to then is still written).")
+    p.add_argument("--controller", choices=["lqr", "mpc"], default="mpc",
+                   help="linear MPC with the torque and input limits as constraints (default) "
+                        "or LQR")
+    p.add_argument("--design", choices=["wingbeat", "averaged"], default="wingbeat",
+                   help="the controller's model: the exact one-wingbeat map (default) or the "
+                        "averaged model (wrong laterally; for comparison)")
+    p.add_argument("--feedback", choices=["onboard", "mocap", "truth"], default="onboard",
+                   help="onboard sensors only (default; position is not observed), with motion "
+                        "capture of the position (0.1 mm, 2 ms latency), or the true state")
+    p.add_argument("--duration", type=_positive, default=1.0, metavar="S",
+                   help="simulated time in s (default 1)")
+    p.add_argument("--start", default="roll=15,pitch=15,x=5", metavar="K=V,...",
+                   help="the disturbed start, as deviations from hover: roll, pitch, yaw in "
+                        "deg, x, y, z in mm, vx, vy, vz in cm/s, wx, wy, wz in rad/s "
+                        "(default roll=15,pitch=15,x=5)")
+    p.add_argument("--gust", default=None, metavar="SPEED|K=V,...",
+                   help="a 1 - cosine gust: its peak speed in m/s (sideways, from 0.1 s for "
+                        "50 ms), or speed=..,direction=x|y|z,start=..,duration=..")
+    p.add_argument("--mismatch", default=None, metavar="X|K=V,...",
+                   help="the simulated vehicle differs from the one the controller was "
+                        "designed for: a relative change of mass, inertia, thorax quality_factor "
+                        "and resonance (X for all four, e.g. 0.1), or some of them as K=V")
+    p.add_argument("--noise", type=_number(lambda x: x >= 0, "a finite number >= 0"),
+                   default=1.0, metavar="SCALE",
+                   help="sensor noise, as a multiple of the levels the filter is tuned for "
+                        "(default 1; 0 for none)")
+    p.add_argument("--seed", type=_positive_int(0), default=0, metavar="N",
+                   help="seed of the sensor noise drawn in the loop (default 0)")
+    p.add_argument("--out", metavar="DIR", default=None, help="write the plots and data here")
+    p.set_defaults(func=cmd_fly)
 
     return parser
 

@@ -135,6 +135,7 @@ class FlightLog:
     torque_commanded: np.ndarray
     torque_applied: np.ndarray
     saturated: np.ndarray
+    clipped: np.ndarray  # the command was clipped into the control parameters' ranges
     power: np.ndarray
     readings: np.ndarray
     controller_time: np.ndarray
@@ -244,12 +245,13 @@ class ClosedLoop:
         lim = self.insect.actuator.torque_limit
         ns = len(d.states)
         x = self.start_state()
-        v_prev = np.zeros(len(AXES))
+        v_prev, z_prev = np.zeros(len(AXES)), d.z_orbit.copy()
         if kf is not None:
             kf.reset()
         self.controller.reset()
         log = {k: [] for k in ("x", "estimate", "truth", "v", "z", "tc", "ta", "sat", "power",
-                               "readings", "ctime", "x_fine", "tq_fine", "ap_fine")}
+                               "readings", "ctime", "x_fine", "tq_fine", "ap_fine",
+                               "clipped")}
         log["x"].append(x.copy())
         log["x_fine"].append(x[:BODY.size].copy())
         diverged = None
@@ -260,8 +262,10 @@ class ClosedLoop:
             t0 = time.perf_counter()
             v = self.controller.step(estimate)
             log["ctime"].append(time.perf_counter() - t0)
-            z = d.command(v)
-            u = plant.command(z, d.command(v_prev), k * T)
+            z, clipped = d.feasible_command(v)
+            if clipped:  # what the wings were really asked for, in the axes
+                v = np.linalg.lstsq(d.mixer, z - d.z_orbit, rcond=None)[0]
+            u = plant.command(z, z_prev, k * T)
             try:
                 x_next = sim.step(x, u, t0=k * T, check=True)
             except SimulationError as e:
@@ -289,7 +293,8 @@ class ClosedLoop:
             log["x_fine"].extend(X[1:, :BODY.size].copy())
             log["tq_fine"].extend(Y[:, cmd_cols].copy())
             log["ap_fine"].extend(Y[:, app_cols].copy())
-            x, v_prev = x_next, v
+            log["clipped"].append(clipped)
+            x, v_prev, z_prev = x_next, v, z
             log["x"].append(x.copy())
             if progress is not None:
                 progress(k + 1, n)
@@ -303,6 +308,7 @@ class ClosedLoop:
             z=np.array(log["z"]).reshape(flown, -1),
             torque_commanded=np.array(log["tc"]), torque_applied=np.array(log["ta"]),
             saturated=np.array(log["sat"]), power=np.array(log["power"]),
+            clipped=np.array(log["clipped"], dtype=bool),
             readings=np.array(log["readings"]).reshape(len(log["readings"]), n_read),
             controller_time=np.array(log["ctime"]),
             t_fine=np.arange(len(log["x_fine"])) * T / S, x_fine=np.array(log["x_fine"]),
@@ -369,6 +375,7 @@ def summarize(loop: ClosedLoop, lg: FlightLog, wall: float, diverged: str | None
         "peak_torque_applied_Nm": float(lg.torque_applied.max(initial=0.0)),
         "torque_limit_Nm": lim,
         "saturated_time_s": float(lg.saturated.sum() * T),
+        "clipped_commands": int(lg.clipped.sum()),
         "mean_power_W": float(lg.power.mean()) if lg.power.size else float("nan"),
         "estimation_rms": est,
         "wall_s": wall, "real_time_factor": float(simulated / wall) if wall > 0 else None,

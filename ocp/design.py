@@ -37,7 +37,7 @@ import scipy.linalg
 
 import vifs_sym as vs
 from vifs_sym.body import BODY
-from vifs_sym.controls import CONTROL_AXES, mixer
+from vifs_sym.controls import CONTROL_AXES, control_bounds, control_layout, mixer
 from vifs_sym.generator import CommandedModel
 from vifs_sym.integrators import Simulator, one_beat_map
 
@@ -107,6 +107,20 @@ class DesignModel:
     def command(self, v) -> np.ndarray:
         """Control parameters z (8) of control axes v (6)."""
         return self.z_orbit + self.mixer @ np.asarray(v, dtype=float)
+
+    def feasible_command(self, v) -> tuple[np.ndarray, bool]:
+        """(z, clipped): the command of axes v clipped into the control parameters' ranges and
+        each stroke's amplitude shortened to keep its reach inside stroke_max, as a generator
+        that cannot ask the wings for more must do; clipped says whether that changed z."""
+        z = self.command(v)
+        lo, hi = control_bounds(self.insect)
+        out = np.clip(z, lo, hi)
+        lay = control_layout()
+        smax = self.insect.limits.stroke_max
+        for w in ("left", "right"):
+            a, o = lay.index(f"amplitude_{w}"), lay.index(f"offset_{w}")
+            out[a] = min(out[a], 2 * (smax - abs(out[o])))
+        return out, bool(np.any(np.abs(out - z) > 1e-12))
 
     def deviation(self, x, v_prev) -> np.ndarray:
         """s of a plant state x and the previous command's axes."""

@@ -38,6 +38,24 @@ BODY_BLOCKS = {"position": ["x", "y", "z"], "attitude": ["roll", "pitch", "yaw"]
                "velocity": ["vx", "vy", "vz"], "angular_velocity": ["wx", "wy", "wz"]}
 
 
+def state_scales(design: DesignModel, states: list[str]) -> np.ndarray:
+    """A typical size of each state: Bryson's scales for the body, 0.1 rad and 0.1 rad per
+    radian of phase for the wings' angles and rates, the axis scales for the previous command
+    (for conditioning, e.g. the MPC's QP)."""
+    f = design.insect.kinematics.frequency
+    by_name = {n: STATE_SCALES[b] for b, names in BODY_BLOCKS.items() for n in names}
+    by_name.update({f"{a}_previous": AXIS_SCALES[a] for a in AXIS_SCALES})
+    out = np.ones(len(states))
+    for i, n in enumerate(states):
+        if n in by_name:
+            out[i] = by_name[n]
+        elif n.startswith(("stroke_rate_", "rotation_rate_")):
+            out[i] = 0.1 * 2 * np.pi * f
+        elif n.startswith(("stroke_", "rotation_")):
+            out[i] = 0.1
+    return out
+
+
 class Controller:
     """The interface every wingbeat-rate controller has."""
 

@@ -1,26 +1,36 @@
 """Linear MPC at the wingbeat rate, with the input and torque limits as constraints.
 
-The problem over a horizon of N wingbeats, on the design model's physical states (ocp.design,
-ocp.lqr for the weights), from the estimate s_0 (which holds the previous command v_{-1}):
+The problem over a horizon of N wingbeats, on the design model's physical states (ocp.design;
+ocp.lqr for the weights), from the estimate's error e_0 = s_0 - r (s_0 holds the previous
+command v_{-1}; the reference r must be a hover, e.g. a displaced position, so that e obeys the
+same dynamics):
 
-    minimise   sum_{j<N} (s_j - r)' Q (s_j - r) + v_j' R v_j + (s_N - r)' P (s_N - r)
-               + rho sum_j (e_j + e_j^2)
-    subject to s_{j+1} = Phi s_j + Gamma v_j
+    minimise   sum_{j<N} e_j' Q e_j + v_j' R v_j + e_N' P e_N  +  rho sum_j (eps_j + eps_j^2)
+    subject to e_{j+1} = Phi e_j + Gamma v_j
                z_orbit + M v_j inside the control parameters' ranges (vifs_sym.controls),
                the stroke reach amplitude / 2 +- offset <= stroke_max on each wing,
-               |u0 + Tv v_j + Tp v_{j-1}| <= margin u_max + e_j at the torque model's phases
-               for the first `torque_steps` wingbeats, e_j >= 0
+               |u0 + Tv v_j + Tp v_{j-1}| <= margin u_max + eps_j at the torque model's phases
+               for the first `torque_steps` wingbeats, eps_j >= 0
 
-P is the LQR's cost-to-go (so the MPC is the LQR where no limit is active). The torque limit is
-softened by the slack e with an exact-penalty weight rho: a start whose previous command already
-needs more torque than the limit must still give an answer (the smallest excess), and the result
-says how much slack it used instead of failing.
+P is the LQR's cost-to-go (ocp.lqr.LQR), so where no limit is active the MPC is the LQR. The
+torque limit is softened by the slack eps with an exact-penalty weight rho: a start whose
+previous command already needs more torque than the limit must still give an answer (the least
+excess), and the result says how much slack it used instead of failing.
 
-It is stated once with cvxpy (Parameters s_0 and r, DPP), which checks it is a convex QP and
-canonicalises it; the canonical data is affine in the parameters, so its maps are taken once at
-construction, and in the loop only q, l, u change: OSQP's own `update` and `solve`, warm-started
-from the previous wingbeat's solution (cvxpy's per-solve overhead would exceed the solve).
-`solve_cvxpy()` solves the same problem through cvxpy, as the reference the tests compare with.
+Pre-stabilised: the unknowns are c_j in v_j = -K e_j + c_j, K the LQR gain. With the terminal
+cost P the cost is then exactly e_0' P e_0 + sum_j c_j' (R + Gamma' P Gamma) c_j (the LQR's
+completion of squares), a block-diagonal Hessian whatever the horizon, where the plain condensed
+form has the conditioning of the open-loop unstable map over N wingbeats (OSQP needed thousands
+of iterations on it). The constraints on v_j and the torque are affine in (e_0, c); c = 0 is the
+optimum when none is active. The unknowns are scaled by each axis's size (ocp.lqr.AXIS_SCALES)
+and the torques by the limit, so every number OSQP sees is O(1).
+
+It is stated once with cvxpy (one Parameter, e_0; DPP), which checks it is a convex QP and
+canonicalises it; the canonical data is affine in e_0, so its maps are taken once at
+construction, and in the loop only the constraint bounds change: OSQP's own `update` and
+`solve`, warm-started from the previous wingbeat's solution (cvxpy's per-solve overhead would
+exceed the solve). `solve_cvxpy()` solves the same problem through cvxpy (another solver), as
+the reference the tests compare with.
 """
 
 from __future__ import annotations
@@ -35,7 +45,7 @@ import scipy.sparse as sp
 from vifs_sym.controls import control_bounds, stroke_extents
 
 from .design import DesignModel
-from .lqr import LQR, Controller, Weights, bryson_weights
+from .lqr import AXIS_SCALES, LQR, Controller, Weights, bryson_weights
 
 
 class MPCError(RuntimeError):
@@ -46,115 +56,132 @@ class LinearMPC(Controller):
     name = "mpc"
 
     def __init__(self, design: DesignModel, horizon: int = 10, weights: Weights | None = None,
-                 position: bool = True, input_weight: float = 3.0, torque_steps: int = 3,
-                 torque_margin: float = 0.98, slack_weight: float = 1e4,
-                 osqp_settings: dict | None = None):
+                 position: bool = True, input_weight: float = 3.0, torque_steps: int = 2,
+                 torque_phases: int = 16, torque_margin: float = 0.95,
+                 slack_weight: float = 1e4, osqp_settings: dict | None = None):
+        if horizon < 1:
+            raise ValueError(f"horizon = {horizon}; expected >= 1 wingbeat")
         self.design, self.N = design, horizon
         self.weights = weights or bryson_weights(design, position, input_weight)
-        self.idx = design.index(self.weights.states)
-        n, m = len(self.idx), len(design.axes)
-        A = design.Phi[np.ix_(self.idx, self.idx)]
+        self.lqr = LQR(design, self.weights)
+        self.idx = self.lqr.idx
+        n, m, N = len(self.idx), len(design.axes), horizon
         B = design.Gamma[self.idx, :]
-        Q, R = self.weights.Q, self.weights.R
-        P = LQR(design, self.weights).P
+        K, P = self.lqr.K, self.lqr.P
+        Acl = self.lqr.closed_loop_design
+        Dv = np.array([AXIS_SCALES[a] for a in design.axes])
         prev = [self.weights.states.index(f"{a}_previous") for a in design.axes]
+        # v_j = -K e_j + Dv c_j, e_j = Acl^j e_0 + sum_{i<j} Acl^(j-1-i) B Dv c_i: the commands
+        # as affine maps of (e_0, c), V = F0 e_0 + Fc c (rows: wingbeat j, then axis)
+        F0, Fc = np.zeros((N * m, n)), np.zeros((N * m, N * m))
+        E0, Ec = np.eye(n), np.zeros((n, N * m))  # e_j = E0 e_0 + Ec c
+        BDv = B * Dv[None, :]
+        for j in range(N):
+            rows = slice(j * m, (j + 1) * m)
+            F0[rows] = -K @ E0
+            Fc[rows] = -K @ Ec
+            Fc[rows, rows] += np.diag(Dv)
+            E0, Ec = Acl @ E0, Acl @ Ec
+            Ec[:, rows] += BDv
+        W = np.diag(Dv) @ (self.weights.R + B.T @ P @ B) @ np.diag(Dv)
 
-        self.s0, self.r = cp.Parameter(n, name="s0"), cp.Parameter(n, name="reference")
-        S, V = cp.Variable((horizon + 1, n), name="s"), cp.Variable((horizon, m), name="v")
+        self.e0 = cp.Parameter(n, name="error")
+        c = cp.Variable(N * m, name="c")
         tq = design.torque
-        n_t = min(torque_steps, horizon)
-        E = cp.Variable((n_t, 1), nonneg=True, name="slack")
-        Md = design.mixer
+        n_t = min(torque_steps, N)
+        slack = cp.Variable(n_t, name="slack")  # >= 0 below (an attribute would rename it)
         lo, hi = control_bounds(design.insect)
         smax = design.insect.limits.stroke_max
-        # the stroke reach of z = z_orbit + M v is affine in v: one row per wing and direction
-        reach_rows, reach_0 = _stroke_reach_rows(design.z_orbit, Md)
-        cons = [S[0] == self.s0]
-        cost = 0
-        for j in range(horizon):
-            cons.append(S[j + 1] == A @ S[j] + B @ V[j])
-            z = design.z_orbit + Md @ V[j]
-            cons += [z >= lo, z <= hi, reach_0 + reach_rows @ V[j] <= smax]
-            cost += cp.quad_form(S[j] - self.r, Q) + cp.quad_form(V[j], R)
+        M = design.mixer
+        reach_rows, reach_0 = _stroke_reach_rows(design.z_orbit, M)
+        keep = _phase_rows(tq.n_phase, torque_phases)
+        Tv, Tp, u0 = tq.Tv[keep] / tq.limit, tq.Tp[keep] / tq.limit, tq.u0[keep] / tq.limit
+        V = F0 @ self.e0 + Fc @ c
+        cons = [slack >= 0]
+        for j in range(N):
+            v_j = V[j * m:(j + 1) * m]
+            z = design.z_orbit + M @ v_j
+            cons += [z >= lo, z <= hi, reach_0 + reach_rows @ v_j <= smax]
             if j < n_t:
-                v_prev = S[0][prev] if j == 0 else V[j - 1]
-                u = tq.u0 + tq.Tv @ V[j] + tq.Tp @ v_prev
-                bound = torque_margin * tq.limit + E[j, 0]
-                cons += [u <= bound, -u <= bound]
-        cost += cp.quad_form(S[horizon] - self.r, P)
-        scale = 1.0 / tq.limit  # the slack in N m: penalise it per unit of the limit
-        cost += slack_weight * (cp.sum(E) * scale + cp.sum_squares(E * scale))
+                v_prev = self.e0[prev] if j == 0 else V[(j - 1) * m:j * m]
+                u = u0 + Tv @ v_j + Tp @ v_prev
+                cons += [u <= torque_margin + slack[j], -u <= torque_margin + slack[j]]
+        cost = (cp.quad_form(c, np.kron(np.eye(N), W))
+                + slack_weight * (cp.sum(slack) + cp.sum_squares(slack)))
         self.problem = cp.Problem(cp.Minimize(cost), cons)
         if not self.problem.is_dpp():
-            raise MPCError("the MPC problem is not DPP (parameters must enter affinely)")
-        self._V, self._E = V, E
+            raise MPCError("the MPC problem is not DPP (the parameter must enter affinely)")
+        self._c, self._slack, self._F0, self._Fc, self._m = c, slack, F0, Fc, m
+        self.torque_margin = torque_margin
         self._setup(osqp_settings or {})
         self.stats: list[dict] = []
-        self.torque_margin = torque_margin
 
     # --- the QP in OSQP form ---------------------------------------------------------------
 
-    def _data(self, s0, r):
-        self.s0.value, self.r.value = s0, r
+    def _data(self, e0):
+        self.e0.value = e0
         data, _, _ = self.problem.get_problem_data(cp.OSQP)
         A = sp.vstack([data["A"], data["F"]]).tocsc()
         l = np.concatenate([data["b"], -np.inf * np.ones(data["G"].shape)])
         u = np.concatenate([data["b"], data["G"]])
-        return data, data["P"], data["q"], A, l, u
+        return data, A, l, u
 
     def _setup(self, settings: dict):
-        n = self.s0.size
-        zero = np.zeros(n)
-        data, P, q0, A, l0, u0 = self._data(zero, zero)
-        # q, l, u are affine in (s0, r): their maps from unit changes of each parameter
-        cols_q, cols_b = [], []
+        n = self.e0.size
+        data, A, l0, u0 = self._data(np.zeros(n))
+        # the bounds are affine in e_0 (cost and matrices are not touched by it): their map
+        # from unit changes of each entry, checked against a random e_0 below
         finite = np.isfinite(l0)
-        for k in range(2 * n):
-            e = np.zeros(2 * n)
+        cols = []
+        for k in range(n):
+            e = np.zeros(n)
             e[k] = 1.0
-            _, _, qk, _, lk, uk = self._data(e[:n], e[n:])
-            cols_q.append(qk - q0)
-            cols_b.append(uk - u0)
-            if not np.allclose(lk[~finite], l0[~finite]):
-                raise MPCError("an inequality's lower bound moved with the parameters")
-        self._q0, self._Gq = q0, np.array(cols_q).T
-        self._u0, self._Gb = u0, np.array(cols_b).T
+            _, Ak, lk, uk = self._data(e)
+            if (Ak != A).nnz or not np.array_equal(lk[~finite], l0[~finite]):
+                raise MPCError("the QP's matrix or its lower bounds moved with the parameter")
+            cols.append(uk - u0)
+        self._u0, self._Gu = u0, np.array(cols).T
         self._l0, self._eq = l0, finite  # equality rows: l = u
+        e = np.random.default_rng(0).standard_normal(n)
+        if not np.allclose(self._data(e)[3], self._bounds(e)[1], rtol=1e-9, atol=1e-9):
+            raise MPCError("the QP's bounds are not affine in the parameter")
         pp = data["param_prob"]
-        self._v_cols = slice(pp.var_id_to_col[self._V.id],
-                             pp.var_id_to_col[self._V.id] + self._V.size)
-        self._e_cols = slice(pp.var_id_to_col[self._E.id],
-                             pp.var_id_to_col[self._E.id] + self._E.size)
+        col = pp.var_id_to_col
+        self._c_cols = slice(col[self._c.id], col[self._c.id] + self._c.size)
+        self._s_cols = slice(col[self._slack.id], col[self._slack.id] + self._slack.size)
         opts = {"warm_starting": True, "polishing": False, "verbose": False,
-                "eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 4000, **settings}
+                "eps_abs": 1e-4, "eps_rel": 1e-4, "rho": 1.0, "check_termination": 5,
+                "max_iter": 20000, **settings}
         self.solver = osqp.OSQP()
-        self.solver.setup(P=sp.csc_matrix(sp.triu(P)), q=q0, A=A, l=l0, u=u0, **opts)
+        self.solver.setup(P=_csc(sp.triu(data["P"])), q=data["q"], A=_csc(A), l=l0, u=u0,
+                          **opts)
         self.n_variables, self.n_constraints = A.shape[1], A.shape[0]
 
-    def _vectors(self, s0, r):
-        theta = np.r_[s0, r]
-        q = self._q0 + self._Gq @ theta
-        u = self._u0 + self._Gb @ theta
-        l = np.where(self._eq, u, self._l0)
-        return q, l, u
+    def _bounds(self, e0):
+        u = self._u0 + self._Gu @ e0
+        return np.where(self._eq, u, self._l0), u
+
+    def _error(self, estimate, reference):
+        s = np.asarray(estimate, float)[self.idx]
+        return s if reference is None else s - np.asarray(reference, float)[self.idx]
 
     def step(self, estimate, reference=None):
-        s0 = np.asarray(estimate, float)[self.idx]
-        r = np.zeros_like(s0) if reference is None else np.asarray(reference, float)[self.idx]
-        q, l, u = self._vectors(s0, r)
+        e0 = self._error(estimate, reference)
+        l, u = self._bounds(e0)
         t0 = time.perf_counter()
-        self.solver.update(q=q, l=l, u=u)
+        self.solver.update(l=l, u=u)
         res = self.solver.solve()
         wall = time.perf_counter() - t0
         status = res.info.status
         if status not in ("solved", "solved inaccurate"):
             raise MPCError(f"OSQP: {status} after {res.info.iter} iterations (the QP has a "
                            "solution for every start, so this is a solver failure)")
-        V = res.x[self._v_cols].reshape(self._V.shape, order="F")
-        slack = res.x[self._e_cols]
-        self.stats.append({"wall_s": wall, "iterations": res.info.iter, "status": status,
-                           "slack_Nm": float(np.max(slack)) if slack.size else 0.0})
-        return V[0]
+        c = res.x[self._c_cols]
+        slack = res.x[self._s_cols] * self.design.torque.limit
+        self.stats.append({"wall_s": wall, "iterations": int(res.info.iter), "status": status,
+                           "slack_Nm": float(np.max(slack)) if slack.size else 0.0,
+                           "active": bool(np.max(np.abs(c)) > 1e-6)})
+        return (self._F0 @ e0 + self._Fc @ c)[:self._m]
 
     def reset(self):
         self.solver.warm_start(x=np.zeros(self.n_variables), y=np.zeros(self.n_constraints))
@@ -163,13 +190,27 @@ class LinearMPC(Controller):
     def warm_start(self, x=None, y=None):
         self.solver.warm_start(x=x, y=y)
 
-    def solve_cvxpy(self, estimate, reference=None) -> np.ndarray:
-        """The same problem solved through cvxpy (the reference for the OSQP path)."""
-        self.s0.value = np.asarray(estimate, float)[self.idx]
-        self.r.value = (np.zeros(self.s0.size) if reference is None
-                        else np.asarray(reference, float)[self.idx])
-        self.problem.solve(solver=cp.OSQP, eps_abs=1e-9, eps_rel=1e-9, max_iter=100000)
-        return self._V.value[0]
+    def solve_cvxpy(self, estimate, reference=None, solver: str = "CLARABEL") -> np.ndarray:
+        """The same problem solved through cvxpy (an interior-point solver by default): the
+        reference for the OSQP path."""
+        e0 = self._error(estimate, reference)
+        self.e0.value = e0
+        self.problem.solve(solver=solver)
+        return (self._F0 @ e0 + self._Fc @ self._c.value)[:self._m]
+
+
+def _phase_rows(n_phase: int, used: int) -> list[int]:
+    """The rows (4 channels a phase) of `used` of the torque model's n_phase phases, equally
+    spaced (every one where used >= n_phase)."""
+    step = max(1, n_phase // max(used, 1))
+    return [4 * j + c for j in range(0, n_phase, step) for c in range(4)]
+
+
+def _csc(M) -> sp.csc_matrix:
+    """CSC with the 32-bit indices OSQP's interface takes (scipy may build 64-bit ones)."""
+    M = sp.csc_matrix(M)
+    return sp.csc_matrix((M.data, M.indices.astype(np.int32), M.indptr.astype(np.int32)),
+                         shape=M.shape)
 
 
 def _stroke_reach_rows(z_orbit, M):

@@ -1,0 +1,181 @@
+"""`vifs fly` for people: the summary as text, and the figures of a closed-loop flight.
+
+Figures (matplotlib Agg canvas, like analysis.plots):
+- flight.png: roll, pitch and yaw, and position, over time (every integrator step, with the
+  wingbeat boundaries the recovery is judged at), the tolerances shaded;
+- path.png: the 3-D path of the centre of mass, start and set point marked;
+- commands.png: the commanded control axes per wingbeat, and the actuator torques against the
+  limit (commanded by the generator, and applied after the thorax's saturation);
+- estimates.png: the Kalman filter's estimates against the truth (wingbeat boundaries; the
+  estimate is the prediction the command used).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ocp.design import AXES
+
+from .closed_loop import ATTITUDE_TOL, POSITION_TOL, VELOCITY_TOL, FlightResult
+from .plots import LEFT, RIGHT, _figure
+
+
+def _ms(x):
+    return None if x is None else f"{x * 1e3:.0f} ms"
+
+
+def format_flight(r: FlightResult) -> str:
+    s, sc = r.summary, r.scenario
+    T = r.design.period
+    start = ", ".join(f"{k} {math.degrees(v):+g} deg" if k in ("roll", "pitch", "yaw") else
+                      f"{k} {v * 1e3:+g} mm" if k in ("x", "y", "z") else f"{k} {v:+g}"
+                      for k, v in sc.start.items()) or "on the orbit"
+    lines = [
+        f"{r.insect}: closed-loop hover recovery, {sc.controller.upper()} designed on the "
+        f"{'one-wingbeat map' if sc.design == 'wingbeat' else 'averaged model'}, feedback "
+        f"{sc.feedback}",
+        f"full flapping model with actuators and the wing-trajectory generator, "
+        f"{sc.steps_per_beat} RK4 steps per wingbeat; start: {start}"
+        + (f"; gust {sc.gust.speed:g} m/s" if sc.gust else "")
+        + (f"; mismatch {sc.mismatch}" if sc.mismatch else ""),
+        "",
+    ]
+    if r.diverged:
+        lines += [f"DIVERGED after {s['beats']} wingbeats: {r.diverged}", ""]
+    rec = s["recovery_time_s"]
+    lines += [
+        f"recovered (attitude < {math.degrees(ATTITUDE_TOL):g} deg, velocity < "
+        f"{VELOCITY_TOL * 100:g} cm/s to the end): "
+        + (f"yes, after {rec * 1e3:.0f} ms ({rec / T:.0f} wingbeats)" if rec is not None
+           else "no"),
+        f"attitude alone within {math.degrees(ATTITUDE_TOL):g} deg after "
+        f"{_ms(s['attitude_recovery_time_s']) or 'never'} (flies: about 30 ms)",
+        f"position within {POSITION_TOL * 1e3:g} mm of the set point after "
+        f"{_ms(s['position_recovery_time_s']) or 'never'}"
+        + (" (nothing onboard measures position)" if sc.feedback == "onboard" else ""),
+        f"final error   attitude {s['final_attitude_error_deg']:.2f} deg, velocity "
+        f"{s['final_velocity_error_m_s'] * 100:.2f} cm/s, position "
+        f"{s['final_position_error_m'] * 1e3:.2f} mm",
+        f"peak error    attitude {s['peak_attitude_error_deg']:.2f} deg, velocity "
+        f"{s['peak_velocity_error_m_s'] * 100:.2f} cm/s, position "
+        f"{s['peak_position_error_m'] * 1e3:.2f} mm",
+        f"torque        peak commanded {s['peak_torque_commanded_Nm'] * 1e6:.3g} uN m of "
+        f"{s['torque_limit_Nm'] * 1e6:g} (applied {s['peak_torque_applied_Nm'] * 1e6:.3g}); "
+        f"saturated {s['saturated_time_s'] * 1e3:.1f} ms; {s['clipped_commands']} commands "
+        "clipped to the kinematic ranges",
+        f"power         mean actuator power {s['mean_power_W'] * 1e3:.3g} mW",
+    ]
+    if s["estimation_rms"]:
+        e = s["estimation_rms"]
+        parts = [f"{n} {math.degrees(v):.2f} deg" for n, v in e.items()
+                 if n in ("roll", "pitch", "yaw")]
+        parts += [f"{n} {v * 100:.2f} cm/s" for n, v in e.items() if n in ("vx", "vy", "vz")]
+        parts += [f"{n} {v:.3f} rad/s" for n, v in e.items() if n in ("wx", "wy", "wz")]
+        parts += [f"{n} {v * 1e3:.2f} mm" for n, v in e.items() if n in ("x", "y", "z")]
+        lines.append("estimation    RMS error " + ", ".join(parts))
+    ctl = f"controller    median {s['controller_median_s'] * 1e6:.0f} us, 99th percentile " \
+          f"{s['controller_p99_s'] * 1e6:.0f} us a wingbeat"
+    if "mpc_iterations_median" in s:
+        ctl += f" (OSQP median {s['mpc_iterations_median']:.0f} iterations)"
+    lines += [ctl, f"speed         {s['real_time_factor']:.1f}x real time "
+                   f"({s['wall_s']:.2f} s for {s['simulated_s']:.2f} s)"]
+    return "\n".join(lines)
+
+
+def flight_figure(r: FlightResult):
+    lg, T = r.log, r.design.period
+    fig = _figure(7.0, 8.5)
+    ax_a, ax_p = fig.subplots(2, 1, sharex=True)
+    t = lg.t_fine * 1e3
+    orbit = r.design.x_orbit
+    names = ("roll", "pitch", "yaw")
+    from vifs_sym.body import BODY
+
+    for n, c in zip(names, (LEFT, RIGHT, "tab:green"), strict=True):
+        ax_a.plot(t, np.degrees(lg.x_fine[:, BODY.index(n)]), color=c, lw=0.8, label=n)
+        ax_a.plot(lg.t * 1e3, np.degrees(lg.x[:, BODY.index(n)]), "o", ms=2, color=c)
+    ax_a.axhspan(-math.degrees(ATTITUDE_TOL), math.degrees(ATTITUDE_TOL), color="0.9")
+    ax_a.set_ylabel("attitude (deg)\n+pitch = nose down")
+    for n, c in zip(("x", "y", "z"), (LEFT, RIGHT, "tab:green"), strict=True):
+        i = BODY.index(n)
+        ax_p.plot(t, (lg.x_fine[:, i] - orbit[i]) * 1e3, color=c, lw=0.8,
+                  label=f"{n} - set point")
+    ax_p.axhspan(-POSITION_TOL * 1e3, POSITION_TOL * 1e3, color="0.9")
+    ax_p.set_ylabel("position (mm)")
+    ax_p.set_xlabel("time (ms); dots: wingbeat boundaries, where recovery is judged")
+    for ax in (ax_a, ax_p):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    fig.suptitle(f"{r.insect}: {r.scenario.controller.upper()}, feedback "
+                 f"{r.scenario.feedback}, {len(lg.v)} wingbeats of {T * 1e3:.2f} ms")
+    return fig
+
+
+def path_figure(r: FlightResult):
+    from vifs_sym.body import BODY
+
+    lg = r.log
+    fig = _figure(6.0, 7.0)
+    ax = fig.add_subplot(projection="3d")
+    P = lg.x_fine[:, BODY.indices("position")] * 1e3
+    ax.plot(P[:, 0], P[:, 1], P[:, 2], lw=0.8, color=LEFT)
+    ax.scatter(*P[0], color="tab:red", label="start")
+    ref = r.design.x_orbit[BODY.indices("position")] * 1e3
+    ax.scatter(*ref, color="k", marker="x", label="set point")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.legend(fontsize="small")
+    ax.set_title(f"{r.insect}: path of the centre of mass", fontsize="medium")
+    return fig
+
+
+def commands_figure(r: FlightResult):
+    lg, T = r.log, r.design.period
+    fig = _figure(7.5, 8.5)
+    ax_v, ax_t = fig.subplots(2, 1, sharex=True)
+    tb = (np.arange(len(lg.v)) + 0.5) * T * 1e3
+    for j, a in enumerate(AXES):
+        ax_v.step(tb, np.degrees(lg.v[:, j]), where="mid", lw=1.0, label=a.replace("_", " "))
+    ax_v.set_ylabel("control axis (deg)\nfrom the hover orbit")
+    t = lg.t_fine[:-1] * 1e3
+    lim = r.summary["torque_limit_Nm"] * 1e6
+    labels = ("stroke, left", "rotation, left", "stroke, right", "rotation, right")
+    colors = (LEFT, "tab:cyan", RIGHT, "tab:red")
+    for c in range(4):
+        ax_t.plot(t, lg.torque_fine[:, c] * 1e6, lw=0.5, color=colors[c], alpha=0.5)
+        ax_t.plot(t, lg.applied_fine[:, c] * 1e6, lw=0.8, color=colors[c], label=labels[c])
+    for sign in (1, -1):
+        ax_t.axhline(sign * lim, color="k", ls="--", lw=0.8)
+    ax_t.set_ylabel("actuator input (uN m)\nfaint: commanded")
+    ax_t.set_xlabel(f"time (ms); dashed: the {lim:g} uN m limit")
+    for ax in (ax_v, ax_t):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    fig.suptitle(f"{r.insect}: commanded kinematics and actuator torques")
+    return fig
+
+
+def estimates_figure(r: FlightResult):
+    lg = r.log
+    names = [n for n in ("roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz")
+             if n in lg.estimate_names]
+    fig = _figure(8.0, 8.5)
+    axes = fig.subplots(3, 3, sharex=True).ravel()
+    t = lg.t[:-1] * 1e3
+    for ax, n in zip(axes, names, strict=False):
+        i = lg.estimate_names.index(n)
+        k, unit = ((180 / math.pi, "deg") if n in ("roll", "pitch", "yaw") else
+                   (100.0, "cm/s") if n.startswith("v") else (1.0, "rad/s"))
+        ax.plot(t, lg.truth[:, i] * k, color="k", lw=1.0, label="truth")
+        ax.plot(t, lg.estimate[:, i] * k, color=RIGHT, lw=1.0, ls="--", label="estimate")
+        ax.set_title(f"{n} ({unit})", fontsize="small")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize="x-small")
+    for ax in axes[6:]:
+        ax.set_xlabel("time (ms)")
+    fig.suptitle(f"{r.insect}: Kalman filter estimates against the truth (deviations from the "
+                 "orbit at the wingbeat boundaries)", fontsize="medium")
+    return fig

@@ -105,17 +105,21 @@ def test_free_fall_reaches_terminal_velocity(free_fall):
 @pytest.fixture(scope="module")
 def tumbling(blowfly):
     ins = blowfly
-    for key, value in (("environment.gravity_m_s2", 0.0), ("body.damping_N_s_per_m", 0.0),
+    for key, value in (("body.damping_N_s_per_m", 0.0),
                        ("body.inertia_mg_mm2", [100.0, 200.0, 300.0])):
         ins = ins.replace(key, value)
     model = bare_model(ins)
+    # no gravity: through the model's parameter vector (a preset must have a weight to carry)
+    p = model.p0.copy()
+    p[model.param.index("gravity")] = 0.0
     # spin mostly about the major axis (stable), so roll and pitch nutate by < 20 deg and stay
     # far from the ZYX singularity; a body velocity too, for the translational checks
     x0 = model.state.from_dict({"roll": 0.2, "pitch": -0.3, "yaw": 0.5,
                                 "vx": 0.3, "vy": -0.2, "vz": 0.1,
                                 "wx": 6.0, "wy": 8.0, "wz": 40.0})
     # 30 wingbeats = 0.2 s, longer than one nutation period (~0.16 s)
-    runs = {S: Simulator(model, steps_per_beat=S, compiled=False).run(30, x0=x0, u=still(model))
+    runs = {S: Simulator(model, steps_per_beat=S, compiled=False).run(30, x0=x0, u=still(model),
+                                                                    p=p)
             for S in (20, 40)}
     return ins, model, runs
 

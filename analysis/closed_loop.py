@@ -144,6 +144,7 @@ class FlightLog:
     torque_fine: np.ndarray
     applied_fine: np.ndarray
     state_names: list[str]
+    body: list[int]  # the body states' columns of x
     estimate_names: list[str]
     reading_names: list[str]
     solver: list = field(default_factory=list)
@@ -166,7 +167,7 @@ class FlightResult:
             out["traces"] = {
                 "t_s": lg.t.tolist(),
                 "body_states": BODY.names,
-                "x": lg.x[:, :BODY.size].tolist(),
+                "x": lg.x[:, lg.body].tolist(),
                 "axes": AXES, "v_rad": lg.v.tolist(),
                 "torque_commanded_peak_Nm": lg.torque_commanded.tolist(),
                 "torque_applied_peak_Nm": lg.torque_applied.tolist(),
@@ -253,7 +254,8 @@ class ClosedLoop:
                                "readings", "ctime", "x_fine", "tq_fine", "ap_fine",
                                "clipped")}
         log["x"].append(x.copy())
-        log["x_fine"].append(x[:BODY.size].copy())
+        body = plant.state.indices(BODY.names)
+        log["x_fine"].append(x[body])
         diverged = None
         t_wall = time.perf_counter()
         for k in range(n):
@@ -290,7 +292,7 @@ class ClosedLoop:
             log["ta"].append(ta.max())
             log["sat"].append(float(np.mean(np.any(tc > lim, axis=1))))
             log["power"].append(float(Y[:, power_col].mean()))
-            log["x_fine"].extend(X[1:, :BODY.size].copy())
+            log["x_fine"].extend(X[1:, body])
             log["tq_fine"].extend(Y[:, cmd_cols].copy())
             log["ap_fine"].extend(Y[:, app_cols].copy())
             log["clipped"].append(clipped)
@@ -314,7 +316,7 @@ class ClosedLoop:
             t_fine=np.arange(len(log["x_fine"])) * T / S, x_fine=np.array(log["x_fine"]),
             torque_fine=np.array(log["tq_fine"]).reshape(-1, 4),
             applied_fine=np.array(log["ap_fine"]).reshape(-1, 4),
-            state_names=list(plant.state.names), estimate_names=list(d.states),
+            state_names=list(plant.state.names), body=body, estimate_names=list(d.states),
             reading_names=[] if kf is None else list(kf.measurement.names),
             solver=getattr(self.controller, "stats", []))
         summary = summarize(self, lg, wall, diverged)

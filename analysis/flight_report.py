@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from ocp.design import AXES
+from vifs_sym.body import BODY
 
 from .closed_loop import ATTITUDE_TOL, POSITION_TOL, VELOCITY_TOL, FlightResult
 from .plots import LEFT, RIGHT, _figure
@@ -91,16 +92,14 @@ def flight_figure(r: FlightResult):
     t = lg.t_fine * 1e3
     orbit = r.design.x_orbit
     names = ("roll", "pitch", "yaw")
-    from vifs_sym.body import BODY
-
     for n, c in zip(names, (LEFT, RIGHT, "tab:green"), strict=True):
         ax_a.plot(t, np.degrees(lg.x_fine[:, BODY.index(n)]), color=c, lw=0.8, label=n)
-        ax_a.plot(lg.t * 1e3, np.degrees(lg.x[:, BODY.index(n)]), "o", ms=2, color=c)
+        ax_a.plot(lg.t * 1e3, np.degrees(lg.x[:, lg.state_names.index(n)]), "o", ms=2, color=c)
     ax_a.axhspan(-math.degrees(ATTITUDE_TOL), math.degrees(ATTITUDE_TOL), color="0.9")
     ax_a.set_ylabel("attitude (deg)\n+pitch = nose down")
     for n, c in zip(("x", "y", "z"), (LEFT, RIGHT, "tab:green"), strict=True):
-        i = BODY.index(n)
-        ax_p.plot(t, (lg.x_fine[:, i] - orbit[i]) * 1e3, color=c, lw=0.8,
+        ax_p.plot(t, (lg.x_fine[:, BODY.index(n)] - orbit[lg.state_names.index(n)]) * 1e3,
+                  color=c, lw=0.8,
                   label=f"{n} - set point")
     ax_p.axhspan(-POSITION_TOL * 1e3, POSITION_TOL * 1e3, color="0.9")
     ax_p.set_ylabel("position (mm)")
@@ -114,15 +113,13 @@ def flight_figure(r: FlightResult):
 
 
 def path_figure(r: FlightResult):
-    from vifs_sym.body import BODY
-
     lg = r.log
     fig = _figure(6.0, 7.0)
     ax = fig.add_subplot(projection="3d")
     P = lg.x_fine[:, BODY.indices("position")] * 1e3
     ax.plot(P[:, 0], P[:, 1], P[:, 2], lw=0.8, color=LEFT)
     ax.scatter(*P[0], color="tab:red", label="start")
-    ref = r.design.x_orbit[BODY.indices("position")] * 1e3
+    ref = r.design.model.state.get(r.design.x_orbit, "position") * 1e3
     ax.scatter(*ref, color="k", marker="x", label="set point")
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")

@@ -605,7 +605,8 @@ def _gust(text: str):
 
 
 def _mismatch(text: str) -> dict[str, float]:
-    """--mismatch 0.1 (every one) or mass=0.1,inertia=-0.1,... (relative changes)."""
+    """--mismatch 0.1 (mass and inertia +10 %, thorax quality factor -10 %) or
+    mass=0.1,inertia=-0.1,... (relative changes)."""
     from .closed_loop import MISMATCH_KEYS
 
     try:
@@ -613,8 +614,11 @@ def _mismatch(text: str) -> dict[str, float]:
     except ValueError:
         kv = _key_values("--mismatch", text, {k: "a relative change, e.g. 0.1 for +10 %"
                                               for k in MISMATCH_KEYS})
-    else:
-        kv = dict.fromkeys(MISMATCH_KEYS, x)
+    else:  # heavier, more inertia and a more damped thorax than designed for: the harder way
+        # (a more resonant thorax may not be realisable: Q caps the stroke reach). The resonance
+        # is left to be named: 10 % off resonance the thorax loses a quarter of its stroke and
+        # the blowfly cannot hover at all
+        kv = {"mass": x, "inertia": x, "quality_factor": -x}
     bad = {k: v for k, v in kv.items() if not (math.isfinite(v) and -0.5 < v < 0.5)}
     if bad:
         k, v = next(iter(bad.items()))
@@ -966,8 +970,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "50 ms), or speed=..,direction=x|y|z,start=..,duration=..")
     p.add_argument("--mismatch", default=None, metavar="X|K=V,...",
                    help="the simulated vehicle differs from the one the controller was "
-                        "designed for: a relative change of mass, inertia, thorax quality_factor "
-                        "and resonance (X for all four, e.g. 0.1), or some of them as K=V")
+                        "designed for: X (e.g. 0.1) makes it X heavier, with X more inertia "
+                        "and a thorax of X less quality factor; or give relative changes as "
+                        "mass=..,inertia=..,quality_factor=..,resonance=.. (the resonance "
+                        "only by name: 10 %% off it the blowfly cannot hover)")
     p.add_argument("--noise", type=_number(lambda x: x >= 0, "a finite number >= 0"),
                    default=1.0, metavar="SCALE",
                    help="sensor noise, as a multiple of the levels the filter is tuned for "

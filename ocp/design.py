@@ -182,9 +182,10 @@ def design_model(insect: vs.Insect, sensors=(), kind: str = "wingbeat",
     # the one-wingbeat map and the wingbeat-mean readings, in (s, v)
     measured = [n for s in plant.sensors for n in readings(s)]
     sel = [plant.output.index(n) for n in measured]
-    flow = one_beat_map(plant, steps_per_beat, outputs=True)
+    flow = one_beat_map(plant, steps_per_beat, outputs=True, unrolled=not plant.sensors)
     nx, na = plant.nx, len(AXES)
-    dx, vp, v = ca.SX.sym("dx", nx), ca.SX.sym("vp", na), ca.SX.sym("v", na)
+    sym = ca.MX if plant.sensors else ca.SX
+    dx, vp, v = sym.sym("dx", nx), sym.sym("vp", na), sym.sym("v", na)
     Md = ca.DM(M)
     u = ca.vertcat(z_orbit + Md @ v, z_orbit + Md @ vp, 0)
     xT, y_mean = flow(x_orbit + dx, u, plant.p0)

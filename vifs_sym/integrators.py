@@ -71,10 +71,10 @@ def explicit_rk_step(dynamics: ca.Function, method: str = "rk4") -> ca.Function:
                        ["x", "u", "p", "t", "h"], ["x_next"])
 
 
-def one_beat_map(model, steps_per_beat: int, method: str = "rk4", outputs: bool = False
-                 ) -> ca.Function:
+def one_beat_map(model, steps_per_beat: int, method: str = "rk4", outputs: bool = False,
+                 unrolled: bool = True) -> ca.Function:
     """(x0, u, p) -> x(T): the flow of the model over one wingbeat from phase 0, with the
-    integrator the Simulator uses (steps_per_beat fixed steps of `method`, u held), as SX.
+    integrator the Simulator uses (steps_per_beat fixed steps of `method`, u held).
 
     This is the exact one-wingbeat map x_{k+1} = F(x_k, u_k, p) of the discrete system a
     controller acting once per wingbeat sees; its Jacobian in x at a periodic orbit is the
@@ -82,8 +82,26 @@ def one_beat_map(model, steps_per_beat: int, method: str = "rk4", outputs: bool 
     linearisation (ocp.linearize).
 
     outputs=True adds y_mean, the wingbeat mean of the model's outputs y sampled at the start of
-    every step (as the Simulator samples them): what a sensor read once per wingbeat averages."""
+    every step (as the Simulator samples them): what a sensor read once per wingbeat averages.
+    unrolled=True writes the steps out as one SX expression (fastest to evaluate, and what
+    small models want); unrolled=False chains them as an MX mapaccum of the SX step, whose
+    Jacobian is built from the step's own (~10x faster to build for a model with sensors, the
+    same numbers to round-off)."""
     step = explicit_rk_step(model.dynamics, method)
+    if not unrolled:
+        x, u, p, t, h = step.sx_in()
+        y = model.y_function(x, u, p, t) if outputs else ca.SX(0, 1)
+        one = ca.Function("beat_step", [x, u, p, t, h], [step(x, u, p, t, h), y])
+        X0, U = ca.MX.sym("x", model.nx), ca.MX.sym("u", model.nu)
+        P = ca.MX.sym("p", model.param.size)
+        hm = 1 / (P[model.param.index("frequency")] * steps_per_beat)
+        X, Y = one.mapaccum(steps_per_beat)(
+            X0, ca.repmat(U, 1, steps_per_beat), ca.repmat(P, 1, steps_per_beat),
+            hm * ca.DM(np.arange(steps_per_beat)).T, hm)
+        res, names = [X[:, -1]], ["xT"]
+        if outputs:
+            res, names = res + [ca.sum2(Y) / steps_per_beat], names + ["y_mean"]
+        return ca.Function("one_beat", [X0, U, P], res, ["x0", "u", "p"], names)
     x, u, p = (ca.SX.sym(n, s) for n, s in (("x", model.nx), ("u", model.nu),
                                            ("p", model.param.size)))
     f = p[model.param.index("frequency")]

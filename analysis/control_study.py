@@ -267,7 +267,10 @@ def study_design(insect: vs.Insect, exact: DesignModel, design: DesignModel,
             out.spectral_radius_design = lqr.spectral_radius
             out.multipliers = ms
             out.spectral_radius_exact = abs(ms[0].mu)
-        checks[w] = fly_check(insect, design, w, start, duration)
+        try:
+            checks[w] = fly_check(insect, design, w, start, duration)
+        except ValueError as e:  # e.g. ClosedLoop.fly on a divergence in the first wingbeat
+            out.error = f"input weight {w:g}, flight: {_reason(e)}"
     out.flight = checks.get(input_weight)
     out.search = [checks[w] for w in sorted(checks) if w in weights]
     return out
@@ -363,7 +366,7 @@ class MPCStudy:
 def _try_flight(insect, design, weight, start, duration, controller, feedback):
     try:
         return fly_check(insect, design, weight, start, duration, controller, feedback)
-    except MPCError as e:
+    except (MPCError, ValueError) as e:  # ValueError: ClosedLoop.fly's first-wingbeat crash
         return _reason(e)
 
 

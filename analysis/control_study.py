@@ -312,7 +312,7 @@ def study_preset(name: str, input_weight: float = STUDY_WEIGHT, weights=WEIGHT_G
 DEMO_WEIGHT = 3.0
 DEMO_START = {"roll": math.radians(15), "pitch": math.radians(15), "x": 5e-3}
 DEMO_DURATION = 2.0  # s: long enough that the largest starts that recover have recovered
-START_STEPS_DEG = (5, 10, 15, 20, 25, 30, 35, 40)
+START_STEPS_DEG = (5, 10, 15, 20, 25, 30, 35, 40, 45, 50, 55, 60)
 
 
 @dataclass
@@ -482,6 +482,11 @@ def format_stability(results: list[PresetResult]) -> str:
     return "\n".join(lines)
 
 
+def _largest(angle, grid_end) -> str:
+    """">= the grid's end" where every start of the grid recovered."""
+    return "none" if angle is None else f">= {angle}" if angle == grid_end else f"{angle}"
+
+
 def format_mpc(m: MPCStudy) -> str:
     start = ", ".join(f"{k} {math.degrees(v):g} deg" if k in ("roll", "pitch", "yaw") else
                       f"{k} {v * 1e3:g} mm" for k, v in m.start.items())
@@ -501,9 +506,9 @@ def format_mpc(m: MPCStudy) -> str:
                              if c.attitude_recovered else "")
                           + f" {c.peak_torque_commanded_Nm * 1e6:.1f} uN m")
             for a, c in zip(s.angles_deg, s.checks, strict=True))
-        a, f = s.largest(True), s.largest(False)
-        lines.append(f"| {s.feedback} | {s.controller} | {'none' if a is None else a} | "
-                     f"{'none' if f is None else f} | {cells} |")
+        end = s.angles_deg[-1] if len(s.angles_deg) == len(START_STEPS_DEG) else None
+        lines.append(f"| {s.feedback} | {s.controller} | {_largest(s.largest(True), end)} | "
+                     f"{_largest(s.largest(False), end)} | {cells} |")
     return "\n".join(lines)
 
 

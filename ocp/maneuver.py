@@ -55,6 +55,7 @@ Constraints ("inside the input limits"):
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -86,6 +87,9 @@ TORQUE_TARGET = 0.999
 GROUPS = {"position": ("position", "m"), "attitude": ("attitude", "rad"),
           "velocity": ("velocity", "m_per_s"), "angular_velocity": ("rate", "rad_per_s")}
 MOTION = ["velocity", "angular_velocity"]  # zero at hover
+# NLPs kept for re-solving, the most recently used (~65 MB each with their IPOPT solvers for a
+# 20-wingbeat maneuver): a search over many horizons comes back only to the last few
+KEPT_NLPS = 3
 
 
 class ManeuverError(OCPError):
@@ -295,7 +299,7 @@ class ManeuverProblem:
         self.stroke = ca.Function("maneuver_stroke", [xs, z, t], [stroke_extents(z)])
         self._f_ref = None
         self._dense = None
-        self._transcriptions: dict[tuple[int, str], Collocation] = {}
+        self._transcriptions: OrderedDict[tuple[int, str], Collocation] = OrderedDict()
         self._simulators: dict[tuple, Simulator] = {}
         self.hover_torque_ratio = self.peak_torque_ratio(self.x_hover, self.u_hover)
 
@@ -405,7 +409,8 @@ class ManeuverProblem:
 
     def transcription(self, n: int, problem: str) -> Collocation:
         """The NLP of a maneuver of n wingbeats, made once per (n, problem) and kept (a new
-        one every call with rebuild_each_round); solve_nlp fills in its data.
+        one every call with rebuild_each_round); the KEPT_NLPS used last are kept, each with
+        its solvers; solve_nlp fills in its data.
 
         problem: "effort" (integral of |z - z_hover|^2 over n wingbeats), "time" (the horizon
         free, in wingbeats, over n intervals, minimised) or "peak torque" (the torque bound s,
@@ -413,12 +418,16 @@ class ManeuverProblem:
         the 12 scaled state derivatives at each collocation point (the quadrature
         correction)."""
         key = (n, problem)
-        if self.rebuild_each_round or key not in self._transcriptions:
-            oc = self._transcribe(n, problem)
-            if self.rebuild_each_round:
-                return oc
-            self._transcriptions[key] = oc
-        return self._transcriptions[key]
+        if self.rebuild_each_round:
+            return self._transcribe(n, problem)
+        kept = self._transcriptions
+        if key in kept:
+            kept.move_to_end(key)
+        else:
+            kept[key] = self._transcribe(n, problem)
+            while len(kept) > KEPT_NLPS:
+                kept.popitem(last=False)
+        return kept[key]
 
     def _transcribe(self, n: int, problem: str) -> Collocation:
         d = self.degree

@@ -662,6 +662,13 @@ def cmd_fly(args) -> int:
                   gust=None if args.gust is None else _gust(args.gust),
                   mismatch={} if args.mismatch is None else _mismatch(args.mismatch),
                   noise_scale=args.noise)
+    from .closed_loop import vehicle_with_mismatch
+
+    try:  # before the design's work
+        vehicle_with_mismatch(ins, sc.mismatch)
+    except ParameterError as e:
+        raise UsageError(f"--mismatch {args.mismatch}: the simulated vehicle is not "
+                         f"realisable: {e}") from e
     if not args.json:
         print(f"{PROG}: designing the {sc.controller.upper()} loop ({sc.design} model, "
               f"{sc.feedback} feedback)...", file=sys.stderr)

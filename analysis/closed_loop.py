@@ -37,7 +37,7 @@ import numpy as np
 
 import vifs_sym as vs
 from ocp.design import AXES, DesignModel, design_model
-from ocp.kalman import KalmanFilter, MotionCapture
+from ocp.kalman import KalmanFilter, MotionCapture, position_before_end
 from ocp.lqr import LQR
 from ocp.mpc import LinearMPC
 from vifs_sym.body import BODY
@@ -195,6 +195,9 @@ class ClosedLoop:
     def __init__(self, insect: vs.Insect, scenario: Scenario, design: DesignModel | None = None):
         scenario.check()
         self.insect, self.scenario = insect, scenario
+        # the simulated vehicle first: a mismatch that makes it unrealisable fails before the
+        # design's work
+        true_vehicle = vehicle_with_mismatch(insect, scenario.mismatch)
         sensors = () if scenario.feedback == "truth" else make_sensors(ONBOARD_SENSORS)
         self.design = design or design_model(insect, sensors, kind=scenario.design,
                                              steps_per_beat=scenario.steps_per_beat,
@@ -214,7 +217,6 @@ class ClosedLoop:
                 height=scenario.height)
             self.filter = KalmanFilter.build(
                 exact, mocap=scenario.mocap if scenario.feedback == "mocap" else None)
-        true_vehicle = vehicle_with_mismatch(insect, scenario.mismatch)
         env = Environment(gusts=scenario.gust)
         self.plant = CommandedModel(true_vehicle, self.design.model.controls.u_base,
                                     sensors=self.design.model.sensors, environment=env,
@@ -278,7 +280,7 @@ class ClosedLoop:
                 y = np.zeros(n_read)
                 y[:len(read_cols)] = Y[:, read_cols].mean(axis=0)
                 if kf.measurement.mocap is not None:
-                    y[len(read_cols):] = _position_before_end(X[:, pos_cols], T,
+                    y[len(read_cols):] = position_before_end(X[:, pos_cols], T,
                                                               kf.measurement.mocap.latency)
                 y += sc.noise_scale * kf.measurement.std * rng.standard_normal(n_read)
                 kf.update(y, v)
@@ -307,7 +309,7 @@ class ClosedLoop:
             estimate=np.array(log["estimate"]).reshape(flown, ns),
             truth=np.array(log["truth"]).reshape(flown, ns),
             v=np.array(log["v"]).reshape(flown, len(AXES)),
-            z=np.array(log["z"]).reshape(flown, -1),
+            z=np.array(log["z"]).reshape(flown, len(d.z_orbit)),
             torque_commanded=np.array(log["tc"]), torque_applied=np.array(log["ta"]),
             saturated=np.array(log["sat"]), power=np.array(log["power"]),
             clipped=np.array(log["clipped"], dtype=bool),
@@ -322,16 +324,6 @@ class ClosedLoop:
         summary = summarize(self, lg, wall, diverged)
         return FlightResult(insect=self.insect.name, scenario=sc, design=d, log=lg,
                             summary=summary, diverged=diverged)
-
-
-def _position_before_end(P: np.ndarray, T: float, latency: float) -> np.ndarray:
-    """The position `latency` before the end of a wingbeat, linearly interpolated between the
-    integrator's step boundaries P (S+1, 3)."""
-    S = P.shape[0] - 1
-    s = (T - latency) / T * S
-    i = min(int(math.floor(s)), S - 1)
-    w = s - i
-    return (1 - w) * P[i] + w * P[i + 1]
 
 
 def _recovery_time(ok: np.ndarray, T: float) -> float | None:
@@ -378,7 +370,7 @@ def summarize(loop: ClosedLoop, lg: FlightLog, wall: float, diverged: str | None
         "torque_limit_Nm": lim,
         "saturated_time_s": float(lg.saturated.sum() * T),
         "clipped_commands": int(lg.clipped.sum()),
-        "mean_power_W": float(lg.power.mean()) if lg.power.size else float("nan"),
+        "mean_power_W": float(lg.power.mean()) if lg.power.size else None,
         "estimation_rms": est,
         "wall_s": wall, "real_time_factor": float(simulated / wall) if wall > 0 else None,
         "controller_median_s": float(np.median(ctime)) if ctime.size else None,

@@ -82,6 +82,7 @@ class DesignModel:
     trim: TrimResult | None = field(repr=False, default=None)
     orbit: PeriodicOrbit | None = field(repr=False, default=None)  # body and wings only
     sensor_settling: float = 0.0  # max change of a sensor state over the last wingbeat
+    orbit_beat: np.ndarray | None = field(repr=False, default=None)  # (S+1, nx) one wingbeat
 
     @property
     def period(self) -> float:
@@ -133,24 +134,24 @@ def readings(sensor) -> list[str]:
     return [n for n in sensor.primary_outputs() if not n.endswith("_leaky")]
 
 
-def _sensor_steady_state(model: CommandedModel, x: np.ndarray, u: np.ndarray,
-                         steps_per_beat: int, beats: int) -> tuple[np.ndarray, float]:
+def _settle_sensors(model: CommandedModel, x: np.ndarray, u: np.ndarray, steps_per_beat: int,
+                    beats: int) -> tuple[np.ndarray, float, np.ndarray]:
     """x with the sensors' filter states on their periodic steady state along the orbit: the
     sensors never act on the body, so wingbeat after wingbeat of the orbit's motion (the body
     and wings put back on the orbit at each wingbeat start, since the open-loop orbit is
-    unstable) their filters settle. Returns the state and the last wingbeat's largest change
-    of a sensor state."""
+    unstable) their filters settle. Returns that state, the last wingbeat's largest change of a
+    sensor state, and the states over one wingbeat of the orbit from it (S+1, nx). In CasADi's
+    virtual machine: a few dozen wingbeats do not pay for compiling a second Simulator."""
     sensor_idx = [model.state.index(n) for s in model.sensors for n in s.state_names()]
-    if not sensor_idx:
-        return x, 0.0
-    sim = Simulator(model, steps_per_beat, outputs=False)
-    change = np.inf
-    for _ in range(beats):
-        end = sim.run(1, x0=x, u=u).x[-1]
+    sim = Simulator(model, steps_per_beat, outputs=False, compiled=False)
+    change = 0.0
+    for _ in range(beats if sensor_idx else 0):
+        end = sim.step(x, u)
         change = float(np.max(np.abs(end[sensor_idx] - x[sensor_idx])))
         x = x.copy()
         x[sensor_idx] = end[sensor_idx]
-    return x, change
+    sim.step(x, u)
+    return x, change, sim.beat_states.copy()
 
 
 def design_model(insect: vs.Insect, sensors=(), kind: str = "wingbeat",
@@ -176,8 +177,8 @@ def design_model(insect: vs.Insect, sensors=(), kind: str = "wingbeat",
             plant.state.set(x_orbit, s.state_names(), s.adapted_state(
                 plant.environment, plant.state.get(x_orbit, "position"),
                 plant.state.get(x_orbit, "attitude")))
-    x_orbit, settling = _sensor_steady_state(plant, x_orbit, plant.command(z_orbit),
-                                             steps_per_beat, settle_beats)
+    x_orbit, settling, orbit_beat = _settle_sensors(plant, x_orbit, plant.command(z_orbit),
+                                                    steps_per_beat, settle_beats)
 
     # the one-wingbeat map and the wingbeat-mean readings, in (s, v)
     measured = [n for s in plant.sensors for n in readings(s)]
@@ -216,7 +217,7 @@ def design_model(insect: vs.Insect, sensors=(), kind: str = "wingbeat",
         insect=insect, kind=kind, model=plant, x_orbit=x_orbit, z_orbit=z_orbit,
         steps_per_beat=steps_per_beat, states=states, Phi=Phi, Gamma=Gamma, measured=measured,
         y0=y0.ravel(), C=C, D=D, torque=torque, mixer=M, trim=trim, orbit=orbit,
-        sensor_settling=settling)
+        sensor_settling=settling, orbit_beat=orbit_beat)
 
 
 def _torque_model(plant: CommandedModel, z_orbit, M, n_phase: int) -> TorqueModel:

@@ -107,17 +107,30 @@ def measurement_model(design: DesignModel, states: list[str], mocap: MotionCaptu
         S = np.zeros((3, len(design.states)))
         S[:, design.index(POSITION)] = np.eye(3)
         S[:, design.index(["vx", "vy", "vz"])] -= mocap.latency * R0
-        p0 = design.model.state.get(design.x_orbit, "position")
-        v0 = design.model.state.get(design.x_orbit, "velocity")
+        # on the orbit the reading is the orbit's own position `latency` before the boundary
+        # (the orbit rocks within a wingbeat: its velocity at phase 0 is not its mean)
+        on_orbit = position_before_end(
+            design.orbit_beat[:, design.model.state.indices("position")], design.period,
+            mocap.latency)
         for j, n in enumerate(MOCAP):
             names.append(n)
             rows_C.append((S @ design.Phi)[j, idx])
             rows_D.append((S @ design.Gamma)[j])
-            # the orbit's own position is fixed by s's definition; the reading's zero
-            y0.append(p0[j] - mocap.latency * (R0 @ v0)[j])
+            y0.append(on_orbit[j])
             std.append(mocap.noise)
     return MeasurementModel(names=names, y0=np.array(y0), C=np.array(rows_C),
                             D=np.array(rows_D), std=np.array(std), mocap=mocap)
+
+
+def position_before_end(P: np.ndarray, T: float, latency: float) -> np.ndarray:
+    """The position `latency` before the end of a wingbeat of period T, linearly interpolated
+    between the integrator's step boundaries P (S+1, 3): what a motion-capture sample taken
+    then reads."""
+    S = P.shape[0] - 1
+    s = (T - latency) / T * S
+    i = min(int(np.floor(s)), S - 1)
+    w = s - i
+    return (1 - w) * P[i] + w * P[i + 1]
 
 
 def steady_gains(design: DesignModel) -> np.ndarray:

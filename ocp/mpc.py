@@ -10,7 +10,8 @@ same dynamics):
                z_orbit + M v_j inside the control parameters' ranges (vifs_sym.controls),
                the stroke reach amplitude / 2 +- offset <= stroke_max on each wing,
                |u0 + Tv v_j + Tp v_{j-1}| <= margin u_max + eps_j at the torque model's phases
-               for the first `torque_steps` wingbeats, eps_j >= 0
+               for the first `torque_steps` wingbeats, eps_j >= 0 (on the side, and at the
+               phases, where the hover torque is within `torque_window` of the limit)
 
 P is the LQR's cost-to-go (ocp.lqr.LQR), so where no limit is active the MPC is the LQR. The
 torque limit is softened by the slack eps with an exact-penalty weight rho: a start whose
@@ -57,7 +58,8 @@ class LinearMPC(Controller):
 
     def __init__(self, design: DesignModel, horizon: int = 10, weights: Weights | None = None,
                  position: bool = True, input_weight: float = 3.0, torque_steps: int = 2,
-                 torque_phases: int = 16, torque_margin: float = 0.95,
+                 torque_phases: int = 32, torque_margin: float = 0.95,
+                 torque_window: float = 0.5,
                  slack_weight: float = 1e4, osqp_settings: dict | None = None):
         if horizon < 1:
             raise ValueError(f"horizon = {horizon}; expected >= 1 wingbeat")
@@ -89,13 +91,23 @@ class LinearMPC(Controller):
         c = cp.Variable(N * m, name="c")
         tq = design.torque
         n_t = min(torque_steps, N)
+        # the slack in units of 1 / slack_weight of the limit: its exact penalty is then a unit
+        # linear cost and its bound's dual O(1) (in units of the limit that dual would be
+        # slack_weight, 1e4, where every other number is O(1), and OSQP crawled)
         slack = cp.Variable(n_t, name="slack")  # >= 0 below (an attribute would rename it)
         lo, hi = control_bounds(design.insect)
         smax = design.insect.limits.stroke_max
         M = design.mixer
         reach_rows, reach_0 = _stroke_reach_rows(design.z_orbit, M)
-        keep = _phase_rows(tq.n_phase, torque_phases)
-        Tv, Tp, u0 = tq.Tv[keep] / tq.limit, tq.Tp[keep] / tq.limit, tq.u0[keep] / tq.limit
+        # the torque rows that can bind: at each modelled phase and channel only the limit on
+        # the side the hover torque is on, and only where it is within `torque_window` of
+        # the limit (rows further off would need a change of more than that; the predicted
+        # torque at every phase is checked after each solve, stats["predicted_torque"])
+        keep = [r for r in _phase_rows(tq.n_phase, torque_phases)
+                if abs(tq.u0[r]) >= (1 - torque_window) * tq.limit]
+        sign = np.sign(tq.u0[keep])[:, None]
+        Tv, Tp = sign * tq.Tv[keep] / tq.limit, sign * tq.Tp[keep] / tq.limit
+        u0 = sign.ravel() * tq.u0[keep] / tq.limit
         V = F0 @ self.e0 + Fc @ c
         cons = [slack >= 0]
         for j in range(N):
@@ -105,13 +117,15 @@ class LinearMPC(Controller):
             if j < n_t:
                 v_prev = self.e0[prev] if j == 0 else V[(j - 1) * m:j * m]
                 u = u0 + Tv @ v_j + Tp @ v_prev
-                cons += [u <= torque_margin + slack[j], -u <= torque_margin + slack[j]]
+                excess = slack[j] / slack_weight
+                cons.append(u <= torque_margin + excess)
         cost = (cp.quad_form(c, np.kron(np.eye(N), W))
-                + slack_weight * (cp.sum(slack) + cp.sum_squares(slack)))
+                + cp.sum(slack) + cp.sum_squares(slack) / slack_weight)
         self.problem = cp.Problem(cp.Minimize(cost), cons)
         if not self.problem.is_dpp():
             raise MPCError("the MPC problem is not DPP (the parameter must enter affinely)")
         self._c, self._slack, self._F0, self._Fc, self._m = c, slack, F0, Fc, m
+        self._slack_weight, self._prev = slack_weight, prev
         self.torque_margin = torque_margin
         self._setup(osqp_settings or {})
         self.stats: list[dict] = []
@@ -149,9 +163,11 @@ class LinearMPC(Controller):
         col = pp.var_id_to_col
         self._c_cols = slice(col[self._c.id], col[self._c.id] + self._c.size)
         self._s_cols = slice(col[self._slack.id], col[self._slack.id] + self._slack.size)
-        opts = {"warm_starting": True, "polishing": False, "verbose": False,
-                "eps_abs": 1e-4, "eps_rel": 1e-4, "rho": 1.0, "check_termination": 5,
+        opts = {"warm_starting": True, "verbose": False,
+                "eps_abs": 1e-3, "eps_rel": 1e-3, "rho": 0.1, "polishing": True,
+                "check_termination": 5,
                 "max_iter": 20000, **settings}
+        self._rho = opts["rho"]
         self.solver = osqp.OSQP()
         self.solver.setup(P=_csc(sp.triu(data["P"])), q=data["q"], A=_csc(A), l=l0, u=u0,
                           **opts)
@@ -170,21 +186,30 @@ class LinearMPC(Controller):
         l, u = self._bounds(e0)
         t0 = time.perf_counter()
         self.solver.update(l=l, u=u)
-        res = self.solver.solve()
+        res = self.solver.solve(raise_error=False)  # the status is checked below
         wall = time.perf_counter() - t0
         status = res.info.status
         if status not in ("solved", "solved inaccurate"):
             raise MPCError(f"OSQP: {status} after {res.info.iter} iterations (the QP has a "
                            "solution for every start, so this is a solver failure)")
         c = res.x[self._c_cols]
-        slack = res.x[self._s_cols] * self.design.torque.limit
+        slack = res.x[self._s_cols] / self._slack_weight * self.design.torque.limit
+        v = (self._F0 @ e0 + self._Fc @ c)[:self._m]
+        tq = self.design.torque
+        predicted = np.abs(tq.u0 + tq.Tv @ v + tq.Tp @ e0[self._prev]).max()
         self.stats.append({"wall_s": wall, "iterations": int(res.info.iter), "status": status,
                            "slack_Nm": float(np.max(slack)) if slack.size else 0.0,
-                           "active": bool(np.max(np.abs(c)) > 1e-6)})
-        return (self._F0 @ e0 + self._Fc @ c)[:self._m]
+                           "active": bool(np.max(np.abs(c)) > 1e-6),
+                           "predicted_torque_Nm": float(predicted)})
+        return v
 
     def reset(self):
+        """A fresh start: no warm start, and OSQP's step size back at its setting (its adaptive
+        rho can have run off to 1e6 on a previous flight's QPs, where the slack's exact penalty
+        makes one dual ~1e4; left there, a QP whose optimum is the LQR's command took 20000
+        iterations and failed)."""
         self.solver.warm_start(x=np.zeros(self.n_variables), y=np.zeros(self.n_constraints))
+        self.solver.update_settings(rho=self._rho)
         self.stats = []
 
     def warm_start(self, x=None, y=None):

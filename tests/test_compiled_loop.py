@@ -145,9 +145,6 @@ def test_divergence_in_the_first_wingbeat(blowfly, truth_loop):
     assert compiled.log.x.shape == (1, truth_loop.plant.nx) and compiled.log.v.shape == (0, 6)
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=(
-    "analysis/closed_loop.py ClosedLoop.fly: a run that diverges in its first wingbeat has "
-    "no commands, and np.array([]).reshape(0, -1) (log 'z') raises ValueError"))
 def test_python_loop_divergence_in_the_first_wingbeat(blowfly, truth_loop):
     sc = Scenario(controller="lqr", feedback="truth", duration=0.1, start=FIRST_WINGBEAT_DIVERGES)
     assert_same_flight(ClosedLoop(blowfly, sc, design=truth_loop.design), atol=1e-12)

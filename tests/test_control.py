@@ -28,11 +28,17 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from analysis.closed_loop import ClosedLoop, Scenario, _position_before_end
+from analysis.closed_loop import ClosedLoop, Scenario
 from ocp.design import POSITION, design_model
-from ocp.kalman import KalmanFilter, MotionCapture, measurement_model, process_covariance
+from ocp.kalman import (
+    KalmanFilter,
+    MotionCapture,
+    measurement_model,
+    position_before_end,
+    process_covariance,
+)
 from ocp.lqr import AXIS_SCALES, LQR, state_scales
-from ocp.mpc import LinearMPC, MPCError, _phase_rows
+from ocp.mpc import LinearMPC, _phase_rows
 from vifs_sym.controls import control_bounds, stroke_extents
 from vifs_sym.integrators import Simulator
 from vifs_sym.sensors import make_sensors
@@ -366,7 +372,7 @@ class MocapReading:
 
     def __call__(self, s, v):
         self.beat(s, v)
-        return _position_before_end(self.beat.sim.beat_states[:, self.pos], self.period,
+        return position_before_end(self.beat.sim.beat_states[:, self.pos], self.period,
                                     self.mocap.latency)
 
 
@@ -391,12 +397,6 @@ def test_mocap_reading_model_is_the_closed_loops_reading_to_first_order(design):
                                    atol=0.1 * mocap.noise, err_msg=str(values))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "ocp/kalman.py measurement_model: y0 = p0 - L R0 v0 extrapolates back from the orbit's "
-    "velocity at phase 0 (1.6 cm/s forward: the peak of its fore-aft ripple, whose wingbeat "
-    "mean is zero), but the orbit's position L = 2 ms before the boundary, which the closed "
-    "loop reads, is 22 um from that in x (0.22 of the capture noise): a constant bias in "
-    "mocap_x. The orbit's own state at phase (T - L) / T would give the exact y0"))
 def test_mocap_reading_model_on_the_orbit_is_the_orbits_reading(design):
     mocap = MotionCapture()
     meas = measurement_model(design, design.states, mocap)
@@ -569,11 +569,6 @@ def test_mpc_keeps_the_predicted_torque_inside_the_margin(design, mpc):
     mpc.reset()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "ocp/mpc.py: torque_phases=16 constrains every other phase of the design's 32-phase torque "
-    "model and margin 0.95 does not cover the peaks between them: from 15+15 deg + 5 mm the "
-    "first command's predicted torque is 1.014 x the limit at an unconstrained phase (0.950 "
-    "with torque_phases=32). The closed loop then commands 10.18 uN m (saturated 0.5 ms)"))
 def test_mpc_predicted_torque_stays_within_the_limit_at_every_modelled_phase(design, mpc):
     s = deviation(design, **LARGE_STARTS[0])
     tq = design.torque
@@ -583,16 +578,6 @@ def test_mpc_predicted_torque_stays_within_the_limit_at_every_modelled_phase(des
     assert np.max(np.abs(tq.u0 + tq.Tv @ v)) <= tq.limit
 
 
-@pytest.mark.xfail(strict=True, raises=MPCError, reason=(
-    "ocp/mpc.py: reset() zeroes OSQP's warm start but keeps the rho OSQP adapted in earlier "
-    "solves (it runs to 1e6: the slack's exact penalty, slack_weight 1e4 as a linear term, "
-    "makes its bound's dual ~1e4 where every other number is O(1), and OSQP's relative dual "
-    "tolerance ~1: it stops at dual residual 0.96). These five starts, each after reset() "
-    "as ClosedLoop.fly() does, end in MPCError after 20000 iterations on a QP whose optimum "
-    "is the LQR's command (Clarabel: c = 2e-11, no limit active); a fresh controller solves "
-    "it in 5620, and so does this one with solver.update_settings(rho=1.0) in reset(). "
-    "Flying one ClosedLoop (MPC, truth) 0.1 s from 15/15 deg+5 mm, pitch -20 deg+z -5 mm, "
-    "roll -20 deg, then pitch -10 deg raises the same MPCError out of fly()"))
 def test_mpc_solves_starts_one_after_another_with_a_reset_between(design):
     controller = LinearMPC(design, position=True, input_weight=3.0)
     for values in [{"roll": math.radians(0.5)},

@@ -1,0 +1,384 @@
+"""Benchmark: one second of closed-loop hover, each controller against the open-loop plant.
+
+    python benchmarks/closed_loop.py [--seconds 1.0] [--feedback truth,onboard] [--chunk 10]
+                                     [--rounds 5] [--species blowfly_mfi] [--json]
+
+What it runs, in one process and one thread, for each feedback ("truth": the simulated state;
+"onboard": ocelli, compass, halteres and optic flow through the Kalman filter):
+
+  open loop     Simulator.run of the loop's own plant (the commanded model with those sensors)
+                from the hover orbit with the orbit's command held: the plant's compute alone,
+                the baseline every ratio is taken against
+  LQR, Python   analysis.closed_loop.ClosedLoop.fly with the LQR (NumPy between wingbeats)
+  LQR, compiled analysis.compiled_loop.CompiledLoop.fly: the same loop compiled end to end
+  MPC           ClosedLoop.fly with the linear MPC (OSQP's update/solve from Python)
+
+over the same --seconds of flight from the scenario's default start (5 + 5 deg of roll and
+pitch, which both controllers recover). Each run is timed from outside (the whole fly() call,
+the summary included). Then, per wingbeat, where the time goes:
+
+  Python loops  the plant (Simulator.step with the divergence check, replayed on the run's
+                states and commands), the filter (KalmanFilter.update replayed on the run's
+                readings), the command's clipping (DesignModel.feasible_command replayed), the
+                controller (the loop's own per-wingbeat timing; for the MPC also OSQP's
+                update + solve alone), and the rest of the loop (reading the wingbeat means,
+                noise, logging) as what is left
+  compiled loop the plant's compiled wingbeat alone and the compiled chunk (plant + readings +
+                filter + LQR + logs in C), each through a buffer bound once, and what fly()
+                adds around the chunks (noise draw, binding, divergence check, the log)
+
+The runs and the parts are timed in the same rounds, best of --rounds, each taking its turn in
+every round, so that a slow spell of the shared machine hits all of them alike and the ratios
+and shares compare times from the same spells.
+
+Aims (reached >= or <= aim): the compiled LQR loop at least 50 % of the open-loop speed; the
+MPC's solve under 0.2 ms at the median; the MPC loop faster than real time by 20x.
+
+How long: designing the loops takes ~5-15 s (truth) and ~10-60 s (onboard: the Jacobian
+through the optic flow sensor), depending on the machine's load; compiling the compiled loops
+1-5 s the first time (cached after); the timed rounds ~3 s per round at 1 s of flight. About
+40 s in all on a quiet machine, 2-3 minutes on a busy one.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # single-threaded timing; must precede the NumPy import
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import casadi as ca  # noqa: E402
+import numpy as np  # noqa: E402
+
+import vifs_sym as vs  # noqa: E402
+from analysis.closed_loop import ClosedLoop, Scenario  # noqa: E402
+from analysis.compiled_loop import CompiledLoop  # noqa: E402
+from vifs_sym import integrators  # noqa: E402
+
+FEEDBACKS = ("truth", "onboard")
+# (aim, sense): reached >= aim, or reached <= aim
+AIMS = {"lqr_compiled_vs_open_loop": (0.5, ">="), "mpc_solve_median_ms": (0.2, "<="),
+        "mpc_real_time_factor": (20.0, ">=")}
+LOOPS = ("open_loop", "lqr_python", "lqr_compiled", "mpc")
+
+
+def log(*a):
+    print(*a, file=sys.stderr, flush=True)
+
+
+def interleaved_best(calls: dict, rounds: int) -> tuple[dict, dict]:
+    """(best wall time per callable, the result of that best call), the callables taking
+    turns each round."""
+    best, result = dict.fromkeys(calls, float("inf")), {}
+    for _ in range(rounds):
+        for k, fn in calls.items():
+            t0 = time.perf_counter()
+            out = fn()
+            wall = time.perf_counter() - t0
+            if wall < best[k]:
+                best[k], result[k] = wall, out
+    return best, result
+
+
+def bound_compute(fn: ca.Function, args: list[np.ndarray]):
+    """fn's evaluation through a FunctionBuffer bound once to these inputs (the least a call
+    from Python costs), as a callable that keeps the buffer alive."""
+    results = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+    args = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in args]
+    buf, evaluate = fn.buffer()
+    for i, a in enumerate(args):
+        buf.set_arg(i, memoryview(a))
+    for i, r in enumerate(results):
+        buf.set_res(i, memoryview(r))
+    buf.bound_arrays = (args, results)  # the buffer holds raw pointers into them
+
+    def compute():  # evaluate needs the buffer alive
+        buf.bound_arrays  # noqa: B018
+        evaluate()
+    return compute
+
+
+def repeated(fn, n: int):
+    def calls():
+        for _ in range(n):
+            fn()
+    return calls
+
+
+def python_loop_parts(loop: ClosedLoop, result) -> dict:
+    """The Python loop's parts as callables over a whole run, replayed on the run's own
+    states, commands and readings: the plant (Simulator.step, checked), the filter
+    (KalmanFilter.update), the command's clipping (DesignModel.feasible_command)."""
+    d, plant, sim, kf = loop.design, loop.plant, loop.simulator, loop.filter
+    lg, T = result.log, d.period
+    z_prev = np.vstack([d.z_orbit, lg.z[:-1]])
+    inputs = [(lg.x[k], plant.command(lg.z[k], z_prev[k], k * T), k * T)
+              for k in range(len(lg.v))]
+
+    def plant_steps():
+        for x, u, t0 in inputs:
+            sim.step(x, u, t0=t0, check=True)
+
+    def clipping():
+        for v in lg.v:
+            d.feasible_command(v)
+
+    parts = {"plant_step": plant_steps, "clipping": clipping}
+    if kf is not None:
+        def filter_updates():
+            kf.reset()
+            for y, v in zip(lg.readings, lg.v, strict=True):
+                kf.update(y, v)
+        parts["filter"] = filter_updates
+    return parts
+
+
+def compiled_loop_parts(cl: CompiledLoop, n: int) -> dict:
+    """Callables over a run of n wingbeats: the plant's compiled wingbeat alone (n calls) and
+    the compiled chunk (plant, readings, filter, LQR, logs; n / chunk calls), each through a
+    buffer bound once."""
+    loop = cl.loop
+    d, plant, sim, kf = loop.design, loop.plant, loop.simulator, loop.filter
+    S, C, T = sim.steps_per_beat, cl.chunk, d.period
+    h = 1.0 / (plant.p0[plant.param.index("frequency")] * S)
+    U = np.broadcast_to(plant.command(d.z_orbit), (S, plant.nu))
+    beat = bound_compute(sim.beat, [d.x_orbit, U, plant.p0, [0.0], [h]])
+    start = [loop.start_state(), np.zeros(len(d.axes)), d.z_orbit]
+    if kf is not None:
+        start.append(np.zeros(len(kf.states)))
+    mapped = [np.arange(C) * T] + ([np.zeros((C, cl.n_read))] if kf is not None else [])
+    chunk = bound_compute(cl.function, [*start, *mapped, cl.pack_constants()])
+    return {"plant_compute": repeated(beat, n), "chunk_compute": repeated(chunk, -(-n // C))}
+
+
+def _median_ms(t: np.ndarray) -> float | None:
+    return float(np.median(t)) * 1e3 if t.size else None
+
+
+def relative_difference(a: np.ndarray, b: np.ndarray) -> float:
+    """max over columns of |a - b| / (the column's largest |b|)."""
+    scale = np.abs(b).max(axis=0)
+    return float((np.abs(a - b).max(axis=0) / np.where(scale > 0, scale, 1.0)).max())
+
+
+def bench_feedback(ins, feedback: str, args) -> dict:
+    log(f"[{feedback}] designing the LQR and MPC loops ...")
+    t0 = time.perf_counter()
+    lqr = ClosedLoop(ins, Scenario(controller="lqr", feedback=feedback, duration=args.seconds,
+                                   steps_per_beat=args.steps_per_beat))
+    t_design = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    mpc = ClosedLoop(ins, Scenario(controller="mpc", feedback=feedback, duration=args.seconds,
+                                   steps_per_beat=args.steps_per_beat), design=lqr.design)
+    t_mpc = time.perf_counter() - t0
+    log(f"[{feedback}] building and compiling the compiled loop (chunks of {args.chunk}) ...")
+    cache = integrators.cache_dir()
+    before = set(cache.glob("*.so"))
+    t0 = time.perf_counter()
+    cl = CompiledLoop(lqr, chunk=args.chunk)
+    t_compiled = time.perf_counter() - t0
+    fresh = bool(set(cache.glob("*.so")) - before)
+
+    d, plant, sim = lqr.design, lqr.plant, lqr.simulator
+    f = ins.kinematics.frequency
+    n = max(1, int(round(args.seconds * f)))
+    simulated = n / f
+    u_orbit = plant.command(d.z_orbit)
+    runs = {"open_loop": lambda: sim.run(n, x0=d.x_orbit, u=u_orbit, check=False),
+            "lqr_python": lqr.fly, "lqr_compiled": cl.fly, "mpc": mpc.fly}
+    first = {k: fn() for k, fn in runs.items()}  # page faults, caches; the replays' inputs
+    parts = {**{f"lqr_python/{k}": fn for k, fn in python_loop_parts(lqr, first["lqr_python"])
+                .items()},
+             **{f"mpc/{k}": fn for k, fn in python_loop_parts(mpc, first["mpc"]).items()},
+             **{f"lqr_compiled/{k}": fn for k, fn in compiled_loop_parts(cl, n).items()}}
+    log(f"[{feedback}] timing {args.seconds:g} s of flight and the loops' parts, best of "
+        f"{args.rounds} interleaved rounds ...")
+    # everything in the same rounds, so that the shares and ratios come from the same spells
+    wall, last = interleaved_best({**runs, **parts}, args.rounds)
+    open_run = last["open_loop"]
+    # at the wingbeat boundaries, where the orbit's state is x_orbit (it ripples within one)
+    boundaries = open_run.x[::args.steps_per_beat] - d.x_orbit
+    drift = np.degrees(np.abs(plant.state.get(boundaries, "attitude")).max())
+
+    costs = {k: {"fly": wall[k] / n} for k in ("lqr_python", "lqr_compiled", "mpc")}
+    costs["open_loop"] = {"run": wall["open_loop"] / n}
+    for key in parts:
+        loop_name, part = key.split("/")
+        costs[loop_name][part] = wall[key] / n
+    for k in ("lqr_python", "mpc"):  # as the loop measured it, in its best round
+        costs[k]["controller"] = float(np.mean(last[k].log.controller_time))
+    mpc_solves = [s["wall_s"] for s in last["mpc"].log.solver]
+    costs["mpc"]["osqp_update_solve"] = float(np.sum(mpc_solves)) / n
+
+    stats = last["mpc"].log.solver
+    solve = np.array([s["wall_s"] for s in stats])
+    iterations = np.array([s["iterations"] for s in stats])
+    active = np.array([s["active"] for s in stats], dtype=bool)
+    step = last["mpc"].log.controller_time
+    py, cc = last["lqr_python"], last["lqr_compiled"]
+    return {
+        "feedback": feedback, "wingbeats": n, "simulated_s": simulated,
+        "states": plant.nx, "design_states": len(d.states),
+        "filter_states": None if lqr.filter is None else len(lqr.filter.states),
+        "build_s": {"design_and_lqr_loop": t_design, "mpc_loop_on_that_design": t_mpc,
+                    "compiled_loop": t_compiled,
+                    "compiled_loop_library": "compiled now" if fresh else "from the cache"},
+        "wall_s": {k: wall[k] for k in LOOPS},
+        "per_wingbeat_us": {k: wall[k] / n * 1e6 for k in LOOPS},
+        "real_time_factor": {k: simulated / wall[k] for k in LOOPS},
+        "speed_vs_open_loop": {k: wall["open_loop"] / wall[k] for k in LOOPS},
+        "open_loop_attitude_drift_deg": float(drift),
+        "mpc": {"solve_median_ms": float(np.median(solve)) * 1e3,
+                "solve_p99_ms": float(np.percentile(solve, 99)) * 1e3,
+                "step_median_ms": float(np.median(step)) * 1e3,
+                "step_p99_ms": float(np.percentile(step, 99)) * 1e3,
+                "iterations_median": float(np.median(iterations)),
+                "constraint_active_share": float(np.mean(active)),
+                "iterations_max": int(iterations.max()),
+                "solves_over_100_iterations": int(np.sum(iterations > 100)),
+                "their_share_of_solve_time": float(solve[iterations > 100].sum() / solve.sum()),
+                "solve_median_ms_active": _median_ms(solve[active]),
+                "solve_median_ms_inactive": _median_ms(solve[~active]),
+                "wingbeat_ms": 1e3 / f, "solves": len(stats)},
+        "costs_us": {k: {p: t * 1e6 for p, t in v.items()} for k, v in costs.items()},
+        "recovery_time_s": {k: last[k].summary["recovery_time_s"]
+                            for k in ("lqr_python", "lqr_compiled", "mpc")},
+        "compiled_vs_python_max_relative_difference": {
+            "x": relative_difference(cc.log.x, py.log.x),
+            "v": relative_difference(cc.log.v, py.log.v)},
+    }
+
+
+def run(args) -> dict:
+    t_start = time.perf_counter()
+    ins = vs.Insect.preset(args.species)
+    out = {"setup": {
+        "species": ins.name, "seconds": args.seconds, "steps_per_beat": args.steps_per_beat,
+        "chunk": args.chunk, "rounds": args.rounds, "start": Scenario().start,
+        "cpu": platform.processor() or platform.machine(), "python": platform.python_version(),
+        "casadi": ca.__version__, "numpy": np.__version__, "compiler": integrators.compiler(),
+        "threads": 1}, "feedback": {}}
+    for fb in args.feedback:
+        out["feedback"][fb] = bench_feedback(ins, fb, args)
+    reached = {}
+    for fb, r in out["feedback"].items():
+        reached[fb] = {"lqr_compiled_vs_open_loop": r["speed_vs_open_loop"]["lqr_compiled"],
+                       "mpc_solve_median_ms": r["mpc"]["solve_median_ms"],
+                       "mpc_real_time_factor": r["real_time_factor"]["mpc"]}
+    out["aims"] = {fb: {k: {"aim": aim, "sense": sense, "reached": reached[fb][k],
+                            "met": reached[fb][k] >= aim if sense == ">=" else
+                            reached[fb][k] <= aim}
+                        for k, (aim, sense) in AIMS.items()} for fb in reached}
+    out["elapsed_s"] = time.perf_counter() - t_start
+    return out
+
+
+def _ms(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3f} ms"
+
+
+def report(r: dict) -> str:
+    s = r["setup"]
+    lines = [f"{s['species']}: {s['seconds']:g} s of closed-loop hover from roll and pitch "
+             f"{', '.join(f'{np.degrees(v):g}' for v in s['start'].values())} deg, "
+             f"{s['steps_per_beat']} RK4 steps a wingbeat, compiled chunks of {s['chunk']} "
+             f"wingbeats; best of {s['rounds']} interleaved rounds; one thread; casadi "
+             f"{s['casadi']}, numpy {s['numpy']}, {s['compiler']}"]
+    labels = {"open_loop": "open loop (baseline)", "lqr_python": "LQR, Python loop",
+              "lqr_compiled": "LQR, compiled loop", "mpc": "MPC (OSQP from Python)"}
+    for fb, f in r["feedback"].items():
+        b, c, m = f["build_s"], f["costs_us"], f["mpc"]
+        lines += [
+            "",
+            f"== feedback {fb}: {f['states']} plant states, {f['wingbeats']} wingbeats; "
+            f"filter states {f['filter_states']}",
+            f"build: design + LQR loop {b['design_and_lqr_loop']:.1f} s, MPC loop "
+            f"{b['mpc_loop_on_that_design']:.1f} s, compiled loop {b['compiled_loop']:.1f} s "
+            f"({b['compiled_loop_library']})",
+            f"{'':28s}{'wall / run':>11s}{'per beat':>11s}{'real time':>11s}"
+            f"{'vs open loop':>14s}"]
+        for k, label in labels.items():
+            lines.append(f"{label:28s}{f['wall_s'][k]:9.4f} s{f['per_wingbeat_us'][k]:8.0f} us"
+                         f"{f['real_time_factor'][k]:10.1f}x{f['speed_vs_open_loop'][k]:13.2f}x")
+        lines += [
+            f"  (open loop: the orbit's command held; its attitude stays within "
+            f"{f['open_loop_attitude_drift_deg']:.2g} deg of the orbit over the run)",
+            f"MPC solve (OSQP update + solve) median {m['solve_median_ms']:.3f} ms, 99th "
+            f"percentile {m['solve_p99_ms']:.3f} ms of a {m['wingbeat_ms']:.2f} ms wingbeat "
+            f"({m['solve_median_ms'] / m['wingbeat_ms']:.1%} at the median); whole step "
+            f"median {m['step_median_ms']:.3f} ms, p99 {m['step_p99_ms']:.3f} ms; "
+            f"{m['iterations_median']:.0f} iterations at the median, a constraint active in "
+            f"{m['constraint_active_share']:.0%} of {m['solves']} solves",
+            f"  solves with a constraint active: median {_ms(m['solve_median_ms_active'])}, "
+            f"without: {_ms(m['solve_median_ms_inactive'])}; {m['solves_over_100_iterations']} "
+            f"solves over 100 iterations (at most {m['iterations_max']}) take "
+            f"{m['their_share_of_solve_time']:.0%} of the solve time",
+            "where the time goes, per wingbeat:"]
+        for k in ("lqr_python", "mpc"):
+            p = c[k]
+            parts = [("plant step", p["plant_step"])]
+            if "filter" in p:
+                parts.append(("filter update", p["filter"]))
+            parts += [("controller", p["controller"]), ("clipping", p["clipping"])]
+            rest = p["fly"] - sum(t for _, t in parts)
+            text = ", ".join(f"{name} {t:.0f} us ({t / p['fly']:.0%})" for name, t in parts)
+            extra = (f"; of the controller, OSQP {p['osqp_update_solve']:.0f} us"
+                     if "osqp_update_solve" in p else "")
+            lines.append(f"  {labels[k]}: {p['fly']:.0f} us = {text}, rest of the loop "
+                         f"{rest:.0f} us ({rest / p['fly']:.0%}){extra}")
+        p = c["lqr_compiled"]
+        lines.append(
+            f"  {labels['lqr_compiled']}: {p['fly']:.0f} us = plant compute "
+            f"{p['plant_compute']:.0f} us ({p['plant_compute'] / p['fly']:.0%}), readings + "
+            f"filter + LQR + logs in C {p['chunk_compute'] - p['plant_compute']:.1f} us, "
+            f"fly() around the chunks {p['fly'] - p['chunk_compute']:.1f} us")
+        lines.append(f"  open loop: Simulator.run {c['open_loop']['run']:.0f} us a wingbeat "
+                     f"(the plant compute through a bound buffer: {p['plant_compute']:.0f} us)")
+        rd = f["compiled_vs_python_max_relative_difference"]
+        rt = f["recovery_time_s"]
+        lines.append(f"the compiled and Python LQR runs agree to {rd['x']:.1e} (states) and "
+                     f"{rd['v']:.1e} (commands) of each column's scale; recovery times "
+                     + ", ".join(f"{k} {'-' if v is None else f'{v * 1e3:.0f} ms'}"
+                                 for k, v in rt.items()))
+    lines += ["", "aims:"]
+    for fb, aims in r["aims"].items():
+        for k, v in aims.items():
+            lines.append(f"  {fb:8s} {k:28s} {v['sense']} {v['aim']:5.2f}: reached "
+                         f"{v['reached']:8.3f}  {'met' if v['met'] else 'NOT met'}")
+    lines.append(f"\n(whole benchmark {r['elapsed_s']:.0f} s)")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=1.0, help="flight per run (default 1 s)")
+    ap.add_argument("--feedback", default=",".join(FEEDBACKS),
+                    help=f"comma-separated, some of {', '.join(FEEDBACKS)} (default both)")
+    ap.add_argument("--chunk", type=int, default=10, help="wingbeats per compiled call")
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved timing rounds")
+    ap.add_argument("--steps-per-beat", type=int, default=40)
+    ap.add_argument("--species", default="blowfly_mfi")
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON only")
+    args = ap.parse_args(argv)
+    args.feedback = [x.strip() for x in args.feedback.split(",") if x.strip()]
+    if not args.feedback or any(x not in FEEDBACKS for x in args.feedback):
+        ap.error(f"--feedback: expected some of {', '.join(FEEDBACKS)}")
+    if not (args.seconds > 0) or args.chunk < 1 or args.rounds < 1 or args.steps_per_beat < 1:
+        ap.error("--seconds must be > 0; --chunk, --rounds and --steps-per-beat >= 1")
+    log(f"closed-loop benchmark: {args.species}, {args.seconds:g} s of flight, feedback "
+        f"{', '.join(args.feedback)}: the open-loop plant, the LQR (Python and compiled loops) "
+        f"and the MPC, {args.rounds} interleaved rounds. Expect ~40 s on a quiet machine, 2-3 "
+        "minutes on a busy one (designing the onboard loop is most of it).")
+    result = run(args)
+    print(json.dumps(result, indent=2) if args.json else report(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

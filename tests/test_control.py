@@ -398,6 +398,9 @@ def test_mocap_reading_model_is_the_closed_loops_reading_to_first_order(design):
 
 
 def test_mocap_reading_model_on_the_orbit_is_the_orbits_reading(design):
+    """On the orbit the model's reading y0 is the reading the closed loop takes, within 2 % of
+    the capture noise. Guards the zero of the reading: extrapolating back from the orbit's
+    velocity at phase 0 (the peak of its fore-aft ripple, mean zero) put it 22 um off."""
     mocap = MotionCapture()
     meas = measurement_model(design, design.states, mocap)
     on_orbit = MocapReading(design, mocap)(np.zeros(len(design.states)),
@@ -570,6 +573,9 @@ def test_mpc_keeps_the_predicted_torque_inside_the_margin(design, mpc):
 
 
 def test_mpc_predicted_torque_stays_within_the_limit_at_every_modelled_phase(design, mpc):
+    """From 15+15 deg + 5 mm the first command's predicted torque stays within the limit at
+    every one of the torque model's 32 phases, not only at those the QP constrains. Guards
+    a sparser constraint: at 16 phases the torque between them reached 1.014 x the limit."""
     s = deviation(design, **LARGE_STARTS[0])
     tq = design.torque
     mpc.reset()
@@ -579,6 +585,9 @@ def test_mpc_predicted_torque_stays_within_the_limit_at_every_modelled_phase(des
 
 
 def test_mpc_solves_starts_one_after_another_with_a_reset_between(design):
+    """One controller, reset before each of five unrelated starts (as ClosedLoop.fly does):
+    every solve succeeds. Guards OSQP state surviving reset(): with the rho adapted on
+    earlier solves left in place the fifth raised MPCError after 20000 iterations."""
     controller = LinearMPC(design, position=True, input_weight=3.0)
     for values in [{"roll": math.radians(0.5)},
                    {"roll": math.radians(1), "pitch": math.radians(-1), "x": 1e-3},

@@ -27,14 +27,10 @@ from analysis import closed_loop
 from analysis.cli import build_parser, main
 from analysis.closed_loop import ClosedLoop, Scenario
 from ocp.design import design_model
+from ocp.kalman import position_before_end
 from ocp.lqr import state_scales
 from vifs_sym.environment import DiscreteGust
 from vifs_sym.integrators import Simulator
-
-try:  # the closed loop's motion-capture interpolation is moving to ocp.kalman (work in progress)
-    from ocp.kalman import position_before_end
-except ImportError:
-    from analysis.closed_loop import _position_before_end as position_before_end
 
 BODY_STATES = ["x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz"]
 
@@ -227,6 +223,9 @@ def test_fly_bad_values_exit_2_naming_the_option(capsys, no_design, option, valu
 
 
 def test_fly_refuses_an_unrealisable_mismatch_before_the_design(capsys, no_design):
+    """--mismatch resonance=0.1 makes a vehicle the preset check refuses (Q = 3 caps the
+    stroke reach): exit 2 naming --mismatch before any design work. Guards the refusal
+    coming after the 12-30 s design, with a line that did not name the option."""
     code = main(["fly", "--feedback", "truth", "--mismatch", "resonance=0.1", "--json"])
     out, err = capsys.readouterr()
     assert code == 2 and out == "", err

@@ -6,6 +6,7 @@
     vifs trim                    hover trim of the averaged model and the full periodic orbit
     vifs stability [--out DIR]   modes of hover, A and B, Floquet multipliers, Bode plots
     vifs terrain [--out DIR]     terrain following by optic flow (reference Fig. 17)
+    vifs fly [--out DIR]         closed-loop hover recovery under MPC or LQR (the main job)
     vifs wingbeat [--objective]  optimal hovering wingbeat by direct collocation
     vifs maneuver --kind KIND    minimum-time yaw turn, lateral hop or climb, hover to hover
 
@@ -465,20 +466,29 @@ def cmd_stability(args) -> int:
 
 
 def cmd_terrain(args) -> int:
-    from .terrain import plot_terrain, run_terrain
+    from .terrain import plot_terrain, run_terrain, run_terrain_flapping
 
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
-    r = run_terrain(ins, speed=args.speed, start_height=args.height,
-                    compiled=args.compile)
+    if args.guided:
+        r = run_terrain(ins, speed=args.speed, start_height=args.height, compiled=args.compile)
+        how = ["a GUIDED body: constant speed, level attitude, first-order climb rate steered "
+               "by the two-threshold rule (--guided)"]
+    else:
+        r = run_terrain_flapping(ins, speed=args.speed, start_height=args.height,
+                                 progress=_progress(args, "flying"))
+        m = r.meta
+        how = ["the full flapping model with actuators, under an LQR on the one-wingbeat map "
+               "(true state) tracking the speed and the climb rate the two-threshold rule "
+               "commands;",
+               f"peak commanded torque {m['peak_torque_commanded_Nm'] * 1e6:.3g} of "
+               f"{m['torque_limit_Nm'] * 1e6:g} uN m ({m['beats_over_torque_limit']} wingbeats "
+               "over the limit)"
+               + ("" if m["reached_end"] else "; did NOT reach the end of the course")]
     record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set)}
     crest = int(np.argmax(r.ground))
     text = "\n".join([
-        f"{ins.name}: terrain following by optic flow (reference Fig. 17), a GUIDED body: "
-        "constant speed, level attitude,",
-        "first-order climb rate steered by the two-threshold rule; not the flapping model, "
-        "which has no flight controller yet",
-        "",
+        f"{ins.name}: terrain following by optic flow (reference Fig. 17), flown by", *how, "",
         f"speed {r.speed:g} m/s over {r.x[-1] - r.x[0]:.2f} m; thresholds upper "
         f"{r.upper:.4g}, lower {r.lower:.4g} (leaky flow)",
         f"clearance: start {r.clearance[0] * 100:.1f} cm, minimum {r.min_clearance * 100:.1f} cm"
@@ -584,9 +594,13 @@ def _gust(text: str):
     axes = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
     text = text.strip()
     try:
-        return DiscreteGust(speed=float(text))
+        speed = float(text)
     except ValueError:
         pass
+    else:
+        if not math.isfinite(speed):
+            raise UsageError(f"--gust: speed = {text}; expected a finite number of m/s")
+        return DiscreteGust(speed=speed)
     direction = "y"
     parts = []
     for item in text.split(","):
@@ -886,15 +900,21 @@ def build_parser() -> argparse.ArgumentParser:
         "terrain", parents=[common], help="terrain following by optic flow (Fig. 17)",
         description="The reference's Fig. 17: the insect flies over textured ground with a bump "
                     "and holds its clearance with the two-threshold optic-flow rule (climb above "
-                    "the upper threshold, descend below the lower). The body is GUIDED "
-                    "(constant speed, level attitude, first-order climb rate), not the flapping "
-                    "model, until a flight controller exists. Exit code 3 if it hits the ground.")
+                    "the upper threshold, descend below the lower). Flown by the full flapping "
+                    "model with its actuators and the optic flow sensor, under an LQR on the "
+                    "one-wingbeat map that tracks the speed and the commanded climb rate "
+                    "(~15 s); --guided flies a kinematic guided body instead (constant speed, "
+                    "level attitude, first-order climb rate). Exit code 3 if it hits the "
+                    "ground.")
     p.add_argument("--speed", type=_positive, default=0.5, metavar="M_S",
                    help="forward speed in m/s (default 0.5)")
     p.add_argument("--height", type=_positive, default=0.10, metavar="M",
                    help="starting height in m (default 0.10)")
+    p.add_argument("--guided", action="store_true",
+                   help="fly the kinematic guided body, not the flapping model")
     p.add_argument("--compile", action="store_true",
-                   help="compile the wingbeat to C (a few seconds; the VM is faster for one run)")
+                   help="with --guided: compile the wingbeat to C (a few seconds; the VM is "
+                        "faster for one run)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write terrain.png (profile and height; flow and thresholds) and "
                         "terrain.json")
@@ -954,8 +974,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "errors, peak torque against the limit, saturated time, power, estimation "
                     "errors and the speed. The design takes ~30 s with the onboard sensors "
                     "(linearising the wingbeat map through them), a few seconds with --feedback "
-                    "truth. --out DIR writes flight.png, path.png, commands.png, estimates.png, "
-                    "flight.npz and flight.json. Exit code 3 if the simulation diverges (the "
+                    "truth. --out DIR writes flight.png, path.png, commands.png, estimates.png "
+                    "(not with --feedback truth: nothing is estimated), flight.npz and "
+                    "flight.json. Exit code 3 if the simulation diverges (the "
                     "data up to then is still written).")
     p.add_argument("--controller", choices=["lqr", "mpc"], default="mpc",
                    help="linear MPC with the torque and input limits as constraints (default) "

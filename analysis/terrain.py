@@ -91,6 +91,8 @@ class TerrainResult:
     speed: float
     crashed: bool
     meta: dict = field(default_factory=dict)
+    x_fine: np.ndarray | None = None  # x at t_fine (None: the guided body's x0 + V t)
+    flapping: bool = False  # flown by the flapping model under the controller
 
     @property
     def min_clearance(self) -> float:
@@ -98,9 +100,11 @@ class TerrainResult:
 
     def to_dict(self) -> dict:
         return {
-            "guided_body": True,
-            "note": ("kinematic guided body (constant speed, level attitude, first-order climb "
-                     "rate), not the flapping model: no flight controller exists for it yet"),
+            "guided_body": not self.flapping,
+            "note": ("the full flapping model with actuators under the LQR, the optic flow "
+                     "setting the climb rate" if self.flapping else
+                     "kinematic guided body (constant speed, level attitude, first-order climb "
+                     "rate), not the flapping model"),
             "speed_m_s": self.speed,
             "upper_threshold": self.upper,
             "lower_threshold": self.lower,
@@ -296,6 +300,120 @@ def run_terrain(insect: Insect | None = None, speed: float = 0.5, climb_rate: fl
         upper=upper, lower=lower, speed=speed, crashed=bool(crashed), meta=meta)
 
 
+def run_terrain_flapping(insect: Insect | None = None, speed: float = 0.5,
+                         climb_rate: float = 0.2, tau_climb: float = 0.05,
+                         x_start: float = -0.15, x_end: float = 0.65,
+                         start_height: float = 0.10, band: tuple[float, float] = (0.08, 0.12),
+                         ground: Ground | None = None, t_engage: float = 0.25,
+                         t_speed: float = 0.1, input_weight: float = 300.0,
+                         steps_per_beat: int = 40, progress=None) -> TerrainResult:
+    """The same course flown by the full flapping model with its actuators (the generator,
+    vifs_sym.generator) and the optic flow sensor in the compiled integrator, under an LQR on
+    the exact one-wingbeat map (ocp.design, ocp.lqr) that tracks a forward speed and the climb
+    rate the two-threshold rule commands: v = v* - K (s - s*), (s*, v*) the linear model's
+    steady flight at those velocities (DesignModel.steady_flight_map). The climb command
+    reaches the reference through the guided body's first-order response (tau_climb) and the
+    speed ramps up over t_speed, so the reference has no steps. The LQR reads the true state
+    (the attitude and velocity loop; `vifs fly` is where its estimation from the onboard
+    sensors is studied); the flow sensor closes the terrain loop, as in the text. Position is
+    not controlled: the course is flown until x_end or twice its nominal time. input_weight:
+    the LQR's (ocp.lqr.bryson_weights); 300 keeps the blowfly's commanded torque inside its
+    limit over the default course (30: peaks of 10.6 uN m when the command reverses)."""
+    from ocp.design import design_model
+    from ocp.lqr import LQR
+    from vifs_sym.integrators import Simulator
+
+    ins = Insect.preset("blowfly_mfi") if insect is None else insect
+    if not speed > 0 or not climb_rate > 0 or not tau_climb > 0:
+        raise ValueError("expected speed, climb_rate (m/s) and tau_climb (s) > 0")
+    if not x_end > x_start:
+        raise ValueError(f"x_end = {x_end} <= x_start = {x_start}; expected a course forward")
+    if not start_height > 0:
+        raise ValueError(f"start_height = {start_height}; expected > 0 (m above the ground)")
+    gnd = default_ground() if ground is None else ground
+    sensor = OpticFlow(default_sensor_params())
+    env = Environment(ground=gnd)
+    upper, lower = calibrate_thresholds(band, speed, gnd, sensor, ins)
+    design = design_model(ins, [sensor], environment=env, steps_per_beat=steps_per_beat,
+                          height=start_height)
+    lqr = LQR(design, position=False, input_weight=input_weight)
+    states = [design.states[i] for i in lqr.idx]
+    G = design.steady_flight_map(states)
+    n = len(states)
+    plant = design.model
+    sim = Simulator(plant, steps_per_beat)
+    f = ins.kinematics.frequency
+    T = 1.0 / f
+    ground_at = ca.Function("ground_at", [xg := ca.SX.sym("x")], [gnd.height(xg, 0)])
+    st = plant.state
+    x = design.x_orbit.copy()
+    st.set(x, "x", x_start)
+    st.set(x, "z", float(ground_at(x_start)) + start_height)
+    st.set(x, sensor.state_names(), sensor.adapted_state(env, st.get(x, "position"),
+                                                         st.get(x, "attitude")))
+    i_leak = st.index(f"{sensor.name}_leaky_state")
+    y_raw, y_leak = plant.output.index(sensor.name), plant.output.index(f"{sensor.name}_leaky")
+    cmd_cols = [plant.output.index(c) for c in plant.output.names if "_command_" in c]
+    lim = ins.actuator.torque_limit
+    v_prev, z_prev = np.zeros(len(design.axes)), design.z_orbit.copy()
+    cmd, w_ref, t, crashed = 0.0, 0.0, 0.0, False
+    rows, fine_t, fine_x, fine_raw, fine_leak, peaks = [], [], [], [], [], []
+    n_max = int(math.ceil(2 * (x_end - x_start) / speed * f))
+    lag = 1 - math.exp(-T / tau_climb)
+    for k in range(n_max):
+        flow = float(x[i_leak])
+        if t >= t_engage:
+            if flow > upper:
+                cmd = climb_rate
+            elif flow < lower:
+                cmd = -climb_rate
+        g_now = float(ground_at(st.get(x, "x")))
+        rows.append((t, st.get(x, "x"), st.get(x, "z"), g_now, flow, cmd))
+        if st.get(x, "z") - g_now <= 0:
+            crashed = True
+            break
+        if st.get(x, "x") >= x_end:
+            break
+        w_ref += (cmd - w_ref) * lag
+        target = G @ np.array([speed * min(1.0, t / t_speed), w_ref])
+        reference = np.zeros(len(design.states))
+        reference[lqr.idx] = target[:n]
+        v = target[n:] + lqr.step(design.deviation(x, v_prev), reference)
+        z, _ = design.feasible_command(v)
+        if not np.allclose(z, design.command(v)):
+            v = np.linalg.lstsq(design.mixer, z - design.z_orbit, rcond=None)[0]
+        x_next = sim.step(x, plant.command(z, z_prev, k * T), t0=k * T, check=True)
+        Y, X = sim.beat_outputs, sim.beat_states
+        fine_t.append(k * T + T * np.arange(steps_per_beat) / steps_per_beat)
+        fine_x.append(X[:-1, st.index("x")].copy())
+        fine_raw.append(Y[:, y_raw].copy())
+        fine_leak.append(Y[:, y_leak].copy())
+        peaks.append(float(np.abs(Y[:, cmd_cols]).max()))
+        x, v_prev, z_prev, t = x_next, v, z, t + T
+        if progress is not None:
+            progress(k + 1, n_max)
+    R = np.array(rows)
+    peaks = np.array(peaks)
+    meta = {"body": "full flapping model with actuators, LQR on the exact one-wingbeat map "
+                    "(true state), optic flow in the compiled integrator",
+            "climb_rate_m_s": climb_rate, "tau_climb_s": tau_climb, "band_m": list(band),
+            "t_engage_s": t_engage, "t_speed_s": t_speed, "input_weight": input_weight,
+            "steps_per_beat": steps_per_beat, "wingbeat_hz": f,
+            "peak_torque_commanded_Nm": float(peaks.max(initial=0.0)),
+            "torque_limit_Nm": lim,
+            "beats_over_torque_limit": int(np.sum(peaks > lim)),
+            "bumps": [{"x": b.x, "height": b.height, "width": b.width} for b in gnd.bumps],
+            "reached_end": bool(R[-1, 1] >= x_end)}
+    def cat(parts):
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    return TerrainResult(
+        t=R[:, 0], x=R[:, 1], height=R[:, 2], ground=R[:, 3], clearance=R[:, 2] - R[:, 3],
+        flow=R[:, 4], command=R[:, 5], t_fine=cat(fine_t), flow_fine=cat(fine_leak),
+        flow_raw_fine=cat(fine_raw), upper=upper, lower=lower, speed=speed,
+        crashed=bool(crashed), meta=meta, x_fine=cat(fine_x), flapping=True)
+
+
 def terrain_figure(result: TerrainResult) -> Figure:
     """Reference Fig. 17: ground profile and insect height along x (top), the thresholded flow
     signal with the two thresholds (bottom)."""
@@ -308,10 +426,12 @@ def terrain_figure(result: TerrainResult) -> Figure:
     ax_h.plot(x_cm, result.height * 100, color="tab:blue", label="insect")
     ax_h.set_ylabel("height (cm)")
     ax_h.legend(loc="upper left", fontsize="small")
-    ax_h.set_title(f"guided body (kinematic), {result.speed:.2g} m/s; "
+    body = ("flapping model under LQR" if result.flapping else "guided body (kinematic)")
+    ax_h.set_title(f"{body}, {result.speed:.2g} m/s; "
                    f"min clearance {result.min_clearance * 100:.1f} cm"
                    + (" - CRASHED" if result.crashed else ""), fontsize="medium")
-    x_fine = (result.x[0] + result.speed * result.t_fine) * 100
+    x_fine = (result.x_fine if result.x_fine is not None
+              else result.x[0] + result.speed * result.t_fine) * 100
     ax_f.plot(x_fine, result.flow_raw_fine, color="0.75", lw=0.5, label="EMD sum $y_f$")
     ax_f.plot(x_fine, result.flow_fine, color="tab:blue", label="accumulated (leaky)")
     ax_f.axhline(result.upper, color="tab:red", ls="--", label="upper threshold (climb)")

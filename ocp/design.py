@@ -123,6 +123,22 @@ class DesignModel:
             out[a] = min(out[a], 2 * (smax - abs(out[o])))
         return out, bool(np.any(np.abs(out - z) > 1e-12))
 
+    def steady_flight_map(self, states: list[str], velocities=("vx", "vz")) -> np.ndarray:
+        """(n + 6, k): the linear model's steady flight at the given body velocities: for
+        velocities w, (s*, v*) = G w with s* over `states` (which must leave out the position:
+        it moves) and v* the axes that hold it, (Phi - 1) s* + Gamma v* = 0 on those states;
+        the least-norm one where several exist. What a controller that tracks a velocity adds
+        as its reference and feedforward (v = v* - K (s - s*))."""
+        if any(n in states for n in POSITION):
+            raise ValueError("steady flight moves the position: leave x, y, z out of states")
+        idx = self.index(states)
+        A, B = self.Phi[np.ix_(idx, idx)], self.Gamma[idx, :]
+        n, m = A.shape[0], B.shape[1]
+        pick = np.zeros((len(velocities), n + m))
+        for r, name in enumerate(velocities):
+            pick[r, states.index(name)] = 1.0
+        return np.linalg.pinv(np.vstack([np.hstack([A - np.eye(n), B]), pick]))[:, n:]
+
     def deviation(self, x, v_prev) -> np.ndarray:
         """s of a plant state x and the previous command's axes."""
         return np.r_[np.asarray(x, float) - self.x_orbit, np.asarray(v_prev, float)]

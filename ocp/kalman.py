@@ -190,6 +190,12 @@ class KalmanFilter:
         R = np.diag(meas.std**2)
         P = scipy.linalg.solve_discrete_are(A.T, meas.C.T, Q, R)
         L = P @ meas.C.T @ np.linalg.inv(meas.C @ P @ meas.C.T + R)
+        radius = np.max(np.abs(np.linalg.eigvals(A - A @ L @ meas.C)))
+        if not radius < 1 - 1e-9:
+            raise ValueError(
+                f"the readings {meas.names} do not make the states {states} detectable (the "
+                f"estimation error's spectral radius is {radius:.12g}); add a sensor that "
+                "sees the neutral states (the compass for yaw, motion capture for position)")
         return cls(design=design, states=states, measurement=meas, L=L, P=P, A=A, B=B,
                    estimate=np.zeros(len(states)))
 

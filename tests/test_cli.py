@@ -427,8 +427,21 @@ def test_stability_json_and_plots(capsys, tmp_path):
 
 
 def test_terrain_keeps_clear_and_writes_files(capsys, tmp_path):
-    d = run_json(capsys, "terrain", "--out", str(tmp_path))
+    d = run_json(capsys, "terrain", "--guided", "--out", str(tmp_path))
     assert d["guided_body"] and not d["crashed"] and d["min_clearance_m"] > 0.05
+    assert (tmp_path / "terrain.png").stat().st_size > 0
+
+
+def test_terrain_flown_by_the_flapping_model_clears_the_whole_profile(capsys, tmp_path):
+    """The reference's Fig. 17 course on the full flapping model under the LQR: it reaches the
+    end of the course over the 4 cm bump, never nearer the ground than 5 cm (measured 7.9 cm),
+    and the commanded actuator input stays inside the torque limit (measured 9.83 of 10)."""
+    d = run_json(capsys, "terrain", "--out", str(tmp_path))
+    m = d["meta"]
+    assert not d["guided_body"] and not d["crashed"] and m["reached_end"]
+    assert d["min_clearance_m"] > 0.05
+    assert m["peak_torque_commanded_Nm"] <= m["torque_limit_Nm"]
+    assert max(d["ground_m"]) > 0.039  # it did fly over the bump
     assert (tmp_path / "terrain.png").stat().st_size > 0
 
 

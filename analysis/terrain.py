@@ -1,14 +1,18 @@
 """Terrain following by optic flow: the reference's Fig. 17 scenario (Sec. VII D).
 
-The body is GUIDED (kinematic), not the flapping-wing model: its forward speed is constant, its
-attitude level, and its height follows a commanded climb rate through a first-order response,
+Two ways to fly it:
 
-    x' = V,     z' = w,     tau_climb w' = w_cmd - w.
+- `run_terrain_flapping` (what `vifs terrain` does): the full flapping model with its actuators
+  and the optic flow sensor in the compiled integrator, under an LQR on the exact one-wingbeat
+  map that tracks the forward speed and the climb rate the rule below commands (see its
+  docstring);
+- `run_terrain`: a GUIDED (kinematic) body, its forward speed constant, its attitude level, its
+  height following the commanded climb rate through a first-order response,
 
-Why: the closed-loop flight controller that would make the full flapping model (vifs_sym.model)
-hold attitude and speed does not exist yet, and open-loop hover is unstable (the body pitches
-over in ~0.2 s), so the full model cannot fly this course. What is tested here is the sensor and
-the rule of the text, on a body that does what a working controller would make it do.
+      x' = V,     z' = w,     tau_climb w' = w_cmd - w,
+
+  which tests the sensor and the rule alone, on a body that does what a working controller
+  makes the real one do (`vifs terrain --guided`).
 
 The optic-flow sensor (vifs_sym.sensors.optic_flow, an array of Reichardt EMDs looking forward and
 60 deg down, Eq. 25-27) sees the textured ground from the guided body's pose; its filter states are

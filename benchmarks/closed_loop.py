@@ -23,9 +23,11 @@ the summary included). Then, per wingbeat, where the time goes:
                 controller (the loop's own per-wingbeat timing; for the MPC also OSQP's
                 update + solve alone), and the rest of the loop (reading the wingbeat means,
                 noise, logging) as what is left
-  compiled loop the plant's compiled wingbeat alone and the compiled chunk (plant + readings +
-                filter + LQR + logs in C), each through a buffer bound once, and what fly()
-                adds around the chunks (noise draw, binding, divergence check, the log)
+  compiled loop the plant's compiled wingbeat alone and the compiled chunks (plant + readings +
+                filter + LQR + logs in C), each through buffers bound once and along the run's
+                own states, and what fly() adds around the chunks (noise draw, binding,
+                divergence check, the log); the plant's compute on the orbit too, since its
+                cost depends on the state (libm's sin, cos ... cost more for some arguments)
 
 The runs and the parts are timed in the same rounds, best of --rounds, each taking its turn in
 every round, so that a slow spell of the shared machine hits all of them alike and the ratios
@@ -139,22 +141,48 @@ def python_loop_parts(loop: ClosedLoop, result) -> dict:
     return parts
 
 
-def compiled_loop_parts(cl: CompiledLoop, n: int) -> dict:
-    """Callables over a run of n wingbeats: the plant's compiled wingbeat alone (n calls) and
-    the compiled chunk (plant, readings, filter, LQR, logs; n / chunk calls), each through a
-    buffer bound once."""
+def compiled_loop_parts(cl: CompiledLoop, result) -> dict:
+    """Callables over the compiled run `result`, each through buffers bound once (no Python
+    between the calls but the call): the plant's compiled wingbeat on the orbit (the open
+    loop's), the same along the run (each wingbeat from the run's own state and command: the
+    plant's cost depends on the state through libm), and the compiled chunks along the run
+    (plant + readings + filter + LQR + logs, from the run's own chunk starts and noise)."""
     loop = cl.loop
-    d, plant, sim, kf = loop.design, loop.plant, loop.simulator, loop.filter
-    S, C, T = sim.steps_per_beat, cl.chunk, d.period
+    d, plant, sim, kf, sc = loop.design, loop.plant, loop.simulator, loop.filter, loop.scenario
+    S, C, T, lg = sim.steps_per_beat, cl.chunk, d.period, result.log
+    n = len(lg.v)
     h = 1.0 / (plant.p0[plant.param.index("frequency")] * S)
-    U = np.broadcast_to(plant.command(d.z_orbit), (S, plant.nu))
-    beat = bound_compute(sim.beat, [d.x_orbit, U, plant.p0, [0.0], [h]])
-    start = [loop.start_state(), np.zeros(len(d.axes)), d.z_orbit]
-    if kf is not None:
-        start.append(np.zeros(len(kf.states)))
-    mapped = [np.arange(C) * T] + ([np.zeros((C, cl.n_read))] if kf is not None else [])
-    chunk = bound_compute(cl.function, [*start, *mapped, cl.pack_constants()])
-    return {"plant_compute": repeated(beat, n), "chunk_compute": repeated(chunk, -(-n // C))}
+
+    def held(u):
+        return np.broadcast_to(u, (S, plant.nu))
+    orbit = bound_compute(sim.beat, [d.x_orbit, held(plant.command(d.z_orbit)), plant.p0,
+                                     [0.0], [h]])
+    z_prev = np.vstack([d.z_orbit, lg.z[:-1]])
+    beats = [bound_compute(sim.beat, [lg.x[k], held(plant.command(lg.z[k], z_prev[k], k * T)),
+                                      plant.p0, [k * T], [h]]) for k in range(n)]
+    n_chunks = -(-n // C)
+    noise = np.zeros((n_chunks * C, cl.n_read))
+    if kf is not None:  # CompiledLoop.fly's draws
+        rng = np.random.default_rng(sc.seed)
+        for k in range(n):
+            noise[k] = sc.noise_scale * kf.measurement.std * rng.standard_normal(cl.n_read)
+    v_prev = np.vstack([np.zeros(len(d.axes)), lg.v[:-1]])
+    chunks = []
+    for j in range(n_chunks):
+        k = j * C
+        start = [lg.x[k], v_prev[k], z_prev[k]]
+        if kf is not None:
+            start.append(lg.estimate[k, d.index(kf.states)])
+        mapped = [np.arange(k, k + C) * T] + ([noise[k:k + C]] if kf is not None else [])
+        chunks.append(bound_compute(cl.function, [*start, *mapped, cl.pack_constants()]))
+
+    def along(fns):
+        def calls():
+            for fn in fns:
+                fn()
+        return calls
+    return {"plant_on_orbit": repeated(orbit, n), "plant_along_run": along(beats),
+            "chunks_along_run": along(chunks)}
 
 
 def _median_ms(t: np.ndarray) -> float | None:
@@ -196,7 +224,8 @@ def bench_feedback(ins, feedback: str, args) -> dict:
     parts = {**{f"lqr_python/{k}": fn for k, fn in python_loop_parts(lqr, first["lqr_python"])
                 .items()},
              **{f"mpc/{k}": fn for k, fn in python_loop_parts(mpc, first["mpc"]).items()},
-             **{f"lqr_compiled/{k}": fn for k, fn in compiled_loop_parts(cl, n).items()}}
+             **{f"lqr_compiled/{k}": fn
+                for k, fn in compiled_loop_parts(cl, first["lqr_compiled"]).items()}}
     log(f"[{feedback}] timing {args.seconds:g} s of flight and the loops' parts, best of "
         f"{args.rounds} interleaved rounds ...")
     # everything in the same rounds, so that the shares and ratios come from the same spells
@@ -334,12 +363,15 @@ def report(r: dict) -> str:
                          f"{rest:.0f} us ({rest / p['fly']:.0%}){extra}")
         p = c["lqr_compiled"]
         lines.append(
-            f"  {labels['lqr_compiled']}: {p['fly']:.0f} us = plant compute "
-            f"{p['plant_compute']:.0f} us ({p['plant_compute'] / p['fly']:.0%}), readings + "
-            f"filter + LQR + logs in C {p['chunk_compute'] - p['plant_compute']:.1f} us, "
-            f"fly() around the chunks {p['fly'] - p['chunk_compute']:.1f} us")
-        lines.append(f"  open loop: Simulator.run {c['open_loop']['run']:.0f} us a wingbeat "
-                     f"(the plant compute through a bound buffer: {p['plant_compute']:.0f} us)")
+            f"  {labels['lqr_compiled']}: {p['fly']:.0f} us = the plant's compute along the run "
+            f"{p['plant_along_run']:.0f} us ({p['plant_along_run'] / p['fly']:.0%}), the rest of "
+            f"the compiled chunks (readings, filter, LQR, logs, the chunk's copies) "
+            f"{p['chunks_along_run'] - p['plant_along_run']:+.1f} us, fly() around the chunks "
+            f"{p['fly'] - p['chunks_along_run']:.1f} us")
+        lines.append(f"  open loop: Simulator.run {c['open_loop']['run']:.0f} us a wingbeat; "
+                     f"the plant's compute on the orbit {p['plant_on_orbit']:.0f} us, along the "
+                     f"closed-loop run {p['plant_along_run'] / p['plant_on_orbit']:.2f}x that "
+                     "(its cost depends on the state)")
         rd = f["compiled_vs_python_max_relative_difference"]
         rt = f["recovery_time_s"]
         lines.append(f"the compiled and Python LQR runs agree to {rd['x']:.1e} (states) and "

@@ -20,7 +20,8 @@ mapaccum chains a fixed number of these wingbeats (`chunk`) into one Function, c
 once (vifs_sym.integrators.compile_function) and called through a buffer bound to NumPy memory
 chunk after chunk, so neither the build nor the compile depends on the run's length. The
 loop's numbers (gains, filter matrices, orbit, bounds, plant parameters) are an input, packed
-into one vector: a new tuning or noise level reuses the compiled library.
+into one vector: a new tuning or noise level reuses the compiled library (the structure is
+built in: which states the filter and the LQR use, the readings, the motion capture's latency).
 
 `CompiledLoop(loop).fly()` returns the same FlightResult as `loop.fly()`, summarised by the
 same function, so either can serve the CLI. The numbers agree to round-off
@@ -28,8 +29,11 @@ same function, so either can serve the CLI. The numbers agree to round-off
 measured (it runs inside the compiled wingbeat; the log holds NaN, the summary's controller
 times are NaN), and the run is checked for divergence after every chunk, not every wingbeat
 (at most chunk - 1 wingbeats of garbage are integrated; the result stops at the same wingbeat
-with the same message). A run of n wingbeats computes ceil(n / chunk) chunks; the wingbeats past
-n are dropped.
+with the Simulator's message, the last good state it quotes equal to round-off). A run of n
+wingbeats computes ceil(n / chunk) chunks; the wingbeats past n are dropped. The default chunk
+of 10 wingbeats makes fly()'s own cost per call from Python (binding, divergence check, ~20-30
+us) a few us per wingbeat; inside C the loop costs about what the plant's wingbeat costs alone
+(benchmarks/closed_loop.py).
 """
 
 from __future__ import annotations
@@ -40,7 +44,8 @@ import time
 import casadi as ca
 import numpy as np
 
-from ocp.design import AXES
+from ocp.design import AXES, POSITION
+from ocp.kalman import position_before_end
 from ocp.lqr import LQR
 from vifs_sym.body import BODY
 from vifs_sym.controls import CONTROLS, control_bounds, control_layout
@@ -89,8 +94,6 @@ class CompiledLoop:
             nf, nm = len(kf.states), self.n_read
             shapes.update({"A": (nf, nf), "B": (nf, len(AXES)), "C": (nm, nf),
                            "D": (nm, len(AXES)), "L": (nf, nm), "y0": (nm, 1)})
-            if kf.measurement.mocap is not None:
-                shapes["mocap_weight"] = (1, 1)
         self.shapes, self.constants = shapes, _matrix_layout(shapes)
         beat = self._beat_function()
         n_accum = 3 if kf is None else 4
@@ -157,11 +160,12 @@ class CompiledLoop:
             m = kf.measurement
             read = [out.index(n) for n in m.names if n in out.names]
             y = ca.sum2(Y[read, :]) / S
-            if m.mocap is not None:
-                i = _mocap_step(S, d.period, m.mocap.latency)
-                P = ca.horzcat(x, X)[plant.state.indices(["x", "y", "z"]), :]
-                wgt = c["mocap_weight"]
-                y = ca.vertcat(y, (1 - wgt) * P[:, i] + wgt * P[:, i + 1])
+            if m.mocap is not None:  # ClosedLoop's sample, on the wingbeat's step boundaries
+                steps_xyz = ca.horzsplit(ca.horzcat(x, X)[plant.state.indices(POSITION), :])
+                P = np.empty(S + 1, dtype=object)  # rows as position_before_end reads them
+                for j, column in enumerate(steps_xyz):
+                    P[j] = column
+                y = ca.vertcat(y, position_before_end(P, d.period, m.mocap.latency))
             y = y + noise
             innovation = y - c["y0"] - ca.mtimes(c["C"], prior) - ca.mtimes(c["D"], v)
             corrected = prior + ca.mtimes(c["L"], innovation)
@@ -198,10 +202,6 @@ class CompiledLoop:
         if kf is not None:
             m = kf.measurement
             values.update({"A": kf.A, "B": kf.B, "C": m.C, "D": m.D, "L": kf.L, "y0": m.y0})
-            if m.mocap is not None:
-                S = loop.simulator.steps_per_beat
-                s = (d.period - m.mocap.latency) / d.period * S
-                values["mocap_weight"] = s - _mocap_step(S, d.period, m.mocap.latency)
         g = np.zeros(lay.size)
         for name, value in values.items():
             lay.set(g, name, np.reshape(np.asarray(value, float), self.shapes[name]
@@ -321,7 +321,3 @@ class CompiledLoop:
             state_names=list(plant.state.names), body=body, estimate_names=list(d.states),
             reading_names=[] if kf is None else list(kf.measurement.names), solver=[])
 
-
-def _mocap_step(S: int, T: float, latency: float) -> int:
-    """The integrator step the motion-capture sample falls in (ClosedLoop's interpolation)."""
-    return min(int(math.floor((T - latency) / T * S)), S - 1)

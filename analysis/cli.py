@@ -687,7 +687,12 @@ def cmd_fly(args) -> int:
         print(f"{PROG}: designing the {sc.controller.upper()} loop ({sc.design} model, "
               f"{sc.feedback} feedback)...", file=sys.stderr)
     loop = ClosedLoop(ins, sc)
-    r = loop.fly(progress=_progress(args, "flying"))
+    if sc.controller == "lqr":  # the LQR and its filter compile into the loop, end to end
+        from .compiled_loop import CompiledLoop
+
+        r = CompiledLoop(loop).fly(progress=_progress(args, "flying"))
+    else:  # the QP is solved from Python between the compiled wingbeats
+        r = loop.fly(progress=_progress(args, "flying"))
     record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set)}
     text = format_flight(r)
     if out is not None:

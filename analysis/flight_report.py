@@ -76,8 +76,12 @@ def format_flight(r: FlightResult) -> str:
         parts += [f"{n} {v:.3f} rad/s" for n, v in e.items() if n in ("wx", "wy", "wz")]
         parts += [f"{n} {v * 1e3:.2f} mm" for n, v in e.items() if n in ("x", "y", "z")]
         lines.append("estimation    RMS error " + ", ".join(parts))
-    ctl = f"controller    median {s['controller_median_s'] * 1e6:.0f} us, 99th percentile " \
-          f"{s['controller_p99_s'] * 1e6:.0f} us a wingbeat"
+    med, p99 = s["controller_median_s"], s["controller_p99_s"]
+    if med is None or not math.isfinite(med):  # the compiled loop: inside the C, not timed
+        ctl = "controller    compiled into the loop with its filter (not timed apart)"
+    else:
+        ctl = (f"controller    median {med * 1e6:.0f} us, 99th percentile {p99 * 1e6:.0f} us "
+               "a wingbeat")
     if "mpc_iterations_median" in s:
         ctl += f" (OSQP median {s['mpc_iterations_median']:.0f} iterations)"
     lines += [ctl, f"speed         {s['real_time_factor']:.1f}x real time "

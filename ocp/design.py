@@ -29,6 +29,7 @@ lateral modes are wrong (docs/stability.md).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -114,14 +115,21 @@ class DesignModel:
         each stroke's amplitude shortened to keep its reach inside stroke_max, as a generator
         that cannot ask the wings for more must do; clipped says whether that changed z."""
         z = self.command(v)
-        lo, hi = control_bounds(self.insect)
+        lo, hi, pairs, smax = self._limits
         out = np.clip(z, lo, hi)
-        lay = control_layout()
-        smax = self.insect.limits.stroke_max
-        for w in ("left", "right"):
-            a, o = lay.index(f"amplitude_{w}"), lay.index(f"offset_{w}")
+        for a, o in pairs:
             out[a] = min(out[a], 2 * (smax - abs(out[o])))
         return out, bool(np.any(np.abs(out - z) > 1e-12))
+
+    @functools.cached_property
+    def _limits(self):
+        """(lo, hi, (amplitude, offset) index pairs, stroke_max): built once, since
+        feasible_command runs every wingbeat."""
+        lo, hi = control_bounds(self.insect)
+        lay = control_layout()
+        pairs = [(lay.index(f"amplitude_{w}"), lay.index(f"offset_{w}"))
+                 for w in ("left", "right")]
+        return lo, hi, pairs, self.insect.limits.stroke_max
 
     def steady_flight_map(self, states: list[str], velocities=("vx", "vz")) -> np.ndarray:
         """(n + 6, k): the linear model's steady flight at the given body velocities: for

@@ -188,6 +188,17 @@ def _level_flow(beat: _Beat, sensor: OpticFlow, env: Environment, p, height: flo
     return float(np.mean(np.concatenate(vals)))
 
 
+def two_threshold_rule(flow: float, command: float, upper: float, lower: float,
+                       climb_rate: float) -> float:
+    """The text's rule: climb above the upper threshold, descend below the lower, and keep the
+    last command in between (hysteresis)."""
+    if flow > upper:
+        return climb_rate
+    if flow < lower:
+        return -climb_rate
+    return command
+
+
 def calibrate_thresholds(band: tuple[float, float], speed: float, ground: Ground,
                          sensor: OpticFlow, insect: Insect, beat: _Beat | None = None,
                          steps_per_beat: int = 14, compiled: bool = False,
@@ -266,10 +277,7 @@ def run_terrain(insect: Insect | None = None, speed: float = 0.5, climb_rate: fl
     for _ in range(n_beats):
         flow_now = float(X[i_state])
         if t >= t_engage:
-            if flow_now > upper:
-                cmd = climb_rate
-            elif flow_now < lower:
-                cmd = -climb_rate
+            cmd = two_threshold_rule(flow_now, cmd, upper, lower, climb_rate)
         g_now = float(ground_at(X[0]))
         rows.append((t, X[0], X[1], g_now, flow_now, cmd))
         if X[1] - g_now <= 0:
@@ -367,10 +375,7 @@ def run_terrain_flapping(insect: Insect | None = None, speed: float = 0.5,
     for k in range(n_max):
         flow = float(x[i_leak])
         if t >= t_engage:
-            if flow > upper:
-                cmd = climb_rate
-            elif flow < lower:
-                cmd = -climb_rate
+            cmd = two_threshold_rule(flow, cmd, upper, lower, climb_rate)
         g_now = float(ground_at(st.get(x, "x")))
         rows.append((t, st.get(x, "x"), st.get(x, "z"), g_now, flow, cmd))
         if st.get(x, "z") - g_now <= 0:

@@ -27,6 +27,19 @@ def _ms(x):
     return None if x is None else f"{x * 1e3:.0f} ms"
 
 
+def _why_not(s: dict, sc) -> list[str]:
+    """Where the attitude came back but the velocity did not: which component, and why."""
+    if s["recovered"] or s["attitude_recovery_time_s"] is None:
+        return []
+    dv = s["final_velocity_deviation_m_s"]
+    worst = max(dv, key=lambda k: abs(dv[k]))
+    line = (f"  the velocity is {s['final_velocity_error_m_s'] * 100:.2f} cm/s off at the end, "
+            f"mostly {worst} ({dv[worst] * 100:+.2f} cm/s)")
+    if sc.feedback == "onboard" and worst == "vz":
+        line += ": nothing onboard measures vertical speed, and the heave mode is barely damped"
+    return [line]
+
+
 def format_flight(r: FlightResult) -> str:
     s, sc = r.summary, r.scenario
     T = r.design.period
@@ -51,6 +64,7 @@ def format_flight(r: FlightResult) -> str:
         f"{VELOCITY_TOL * 100:g} cm/s to the end): "
         + (f"yes, after {rec * 1e3:.0f} ms ({rec / T:.0f} wingbeats)" if rec is not None
            else "no"),
+        *_why_not(s, sc),
         f"attitude alone within {math.degrees(ATTITUDE_TOL):g} deg after "
         f"{_ms(s['attitude_recovery_time_s']) or 'never'} (flies: about 30 ms)",
         f"position within {POSITION_TOL * 1e3:g} mm of the set point after "

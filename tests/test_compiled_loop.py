@@ -65,7 +65,13 @@ def assert_same_summary(compiled: dict, python: dict, path=""):
         a = compiled[k]
         if k in TIMING:
             continue
-        if isinstance(b, dict):
+        if k == "final_velocity_deviation_m_s":
+            # the components of one vector (e.g. the final velocity): to the vector's scale,
+            # as the trajectories are compared to their columns' (a symmetric run's vy is 1e-13)
+            scale = max(abs(x) for x in b.values())
+            for c, x in b.items():
+                assert a[c] == pytest.approx(x, rel=0.0, abs=RTOL * scale), f"{path}{k}.{c}"
+        elif isinstance(b, dict):
             assert_same_summary(a, b, f"{path}{k}.")
         elif isinstance(b, float):
             assert a == pytest.approx(b, rel=RTOL, abs=0.0), f"{path}{k}"

@@ -119,7 +119,8 @@ class CommandedModel:
         x, u, p, t = (ca.SX.sym(n, s) for n, s in (("x", m.nx), ("u", self.input.size),
                                                    ("p", self.param.size), ("t", 1)))
         torque = self._torque(u, p, t)
-        xdot, y = m.function(x, torque, p, t)[0], m.y_function(x, torque, p, t)
+        res = m.function(x, torque, p, t)  # once: xdot and y share the model's expressions
+        xdot, y = res[0], res[-1]
         args, names = [x, u, p, t], ["x", "u", "p", "t"]
         self.function = ca.Function("vifs_commanded", args, [xdot, torque, ca.vertcat(y, torque)],
                                     names, ["xdot", "torque_command", "y"])

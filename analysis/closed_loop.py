@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import vifs_sym as vs
-from ocp.design import AXES, DesignModel, design_model
+from ocp.design import AXES, DesignModel, averaged_design, design_model
 from ocp.kalman import KalmanFilter, MotionCapture, position_before_end
 from ocp.lqr import LQR
 from ocp.mpc import LinearMPC
@@ -199,12 +199,19 @@ class ClosedLoop:
         # design's work
         true_vehicle = vehicle_with_mismatch(insect, scenario.mismatch)
         sensors = () if scenario.feedback == "truth" else make_sensors(ONBOARD_SENSORS)
-        self.design = design or design_model(insect, sensors, kind=scenario.design,
-                                             steps_per_beat=scenario.steps_per_beat,
-                                             height=scenario.height)
+        # the estimator always uses the exact map, the controller the chosen design (the
+        # averaged one is derived from the exact one: one plant, one linearisation)
+        exact = design.exact if design is not None and design.kind == "averaged" else design
+        if exact is None:
+            exact = design_model(insect, sensors, steps_per_beat=scenario.steps_per_beat,
+                                 height=scenario.height)
+        self.exact = exact
+        if design is not None and design.kind == scenario.design:
+            self.design = design
+        else:
+            self.design = exact if scenario.design == "wingbeat" else averaged_design(exact)
         position = scenario.feedback != "onboard"
         weight = scenario.input_weight or INPUT_WEIGHT[scenario.controller]
-        # the controller's model is the chosen design; the estimator always uses the exact map
         if scenario.controller == "lqr":
             self.controller = LQR(self.design, position=position, input_weight=weight)
         else:
@@ -212,11 +219,8 @@ class ClosedLoop:
                                         position=position, input_weight=weight)
         self.filter = None
         if scenario.feedback != "truth":
-            exact = self.design if scenario.design == "wingbeat" else design_model(
-                insect, sensors, kind="wingbeat", steps_per_beat=scenario.steps_per_beat,
-                height=scenario.height)
             self.filter = KalmanFilter.build(
-                exact, mocap=scenario.mocap if scenario.feedback == "mocap" else None)
+                self.exact, mocap=scenario.mocap if scenario.feedback == "mocap" else None)
         env = Environment(gusts=scenario.gust)
         self.plant = CommandedModel(true_vehicle, self.design.model.controls.u_base,
                                     sensors=self.design.model.sensors, environment=env,

@@ -39,7 +39,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 import vifs_sym as vs
-from ocp.design import DESIGNS, DesignModel, design_model
+from ocp.design import DESIGNS, DesignModel, averaged_design, design_model
 from ocp.lqr import LQR
 from ocp.mpc import MPCError
 from vifs_sym.body import BODY
@@ -293,8 +293,7 @@ def study_preset(name: str, input_weight: float = STUDY_WEIGHT, weights=WEIGHT_G
     out.open_loop = open_loop_multipliers(exact)
     for kind in kinds:
         try:
-            design = exact if kind == "wingbeat" else design_model(
-                insect, (), kind=kind, steps_per_beat=steps_per_beat)
+            design = exact if kind == "wingbeat" else averaged_design(exact)
         except Exception as e:  # noqa: BLE001 - as above, for this design only
             out.designs[kind] = DesignResult(kind=kind, input_weight=input_weight,
                                              error=_reason(e))

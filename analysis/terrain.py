@@ -188,6 +188,18 @@ def _level_flow(beat: _Beat, sensor: OpticFlow, env: Environment, p, height: flo
     return float(np.mean(np.concatenate(vals)))
 
 
+def _check_course(speed, climb_rate, tau_climb, x_start, x_end, start_height) -> None:
+    """The course's numbers, the same for the guided body and the flapping model."""
+    if not speed > 0:
+        raise ValueError(f"speed = {speed}; expected > 0 (m/s)")
+    if not climb_rate > 0 or not tau_climb > 0:
+        raise ValueError("expected climb_rate > 0 (m/s) and tau_climb > 0 (s)")
+    if not x_end > x_start:
+        raise ValueError(f"x_end = {x_end} <= x_start = {x_start}; expected a course forward")
+    if not start_height > 0:
+        raise ValueError(f"start_height = {start_height}; expected > 0 (m above the ground)")
+
+
 def two_threshold_rule(flow: float, command: float, upper: float, lower: float,
                        climb_rate: float) -> float:
     """The text's rule: climb above the upper threshold, descend below the lower, and keep the
@@ -239,14 +251,7 @@ def run_terrain(insect: Insect | None = None, speed: float = 0.5, climb_rate: fl
     steps. compiled: generate C for the wingbeat (a few seconds of compiling, cached on disk);
     the default VM runs the whole course in well under a second, faster than the compile."""
     ins = Insect.preset("blowfly_mfi") if insect is None else insect
-    if not speed > 0:
-        raise ValueError(f"speed = {speed}; expected > 0 (m/s)")
-    if not climb_rate > 0 or not tau_climb > 0:
-        raise ValueError("expected climb_rate > 0 (m/s) and tau_climb > 0 (s)")
-    if not x_end > x_start:
-        raise ValueError(f"x_end = {x_end} <= x_start = {x_start}; expected a course forward")
-    if not start_height > 0:
-        raise ValueError(f"start_height = {start_height}; expected > 0 (m above the ground)")
+    _check_course(speed, climb_rate, tau_climb, x_start, x_end, start_height)
     gnd = default_ground() if ground is None else ground
     sensor = OpticFlow(default_sensor_params() if sensor_params is None else sensor_params)
     env = Environment(ground=gnd)
@@ -336,12 +341,7 @@ def run_terrain_flapping(insect: Insect | None = None, speed: float = 0.5,
     from vifs_sym.integrators import Simulator
 
     ins = Insect.preset("blowfly_mfi") if insect is None else insect
-    if not speed > 0 or not climb_rate > 0 or not tau_climb > 0:
-        raise ValueError("expected speed, climb_rate (m/s) and tau_climb (s) > 0")
-    if not x_end > x_start:
-        raise ValueError(f"x_end = {x_end} <= x_start = {x_start}; expected a course forward")
-    if not start_height > 0:
-        raise ValueError(f"start_height = {start_height}; expected > 0 (m above the ground)")
+    _check_course(speed, climb_rate, tau_climb, x_start, x_end, start_height)
     gnd = default_ground() if ground is None else ground
     sensor = OpticFlow(default_sensor_params())
     env = Environment(ground=gnd)

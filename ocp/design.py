@@ -29,6 +29,7 @@ lateral modes are wrong (docs/stability.md).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass, field
 
@@ -84,6 +85,7 @@ class DesignModel:
     orbit: PeriodicOrbit | None = field(repr=False, default=None)  # body and wings only
     sensor_settling: float = 0.0  # max change of a sensor state over the last wingbeat
     orbit_beat: np.ndarray | None = field(repr=False, default=None)  # (S+1, nx) one wingbeat
+    exact: DesignModel | None = field(repr=False, default=None)  # an averaged design's source
 
     @property
     def period(self) -> float:
@@ -223,25 +225,32 @@ def design_model(insect: vs.Insect, sensors=(), kind: str = "wingbeat",
     Gamma = np.vstack([Fv, np.eye(na)])
     states = plant.state.names + PREVIOUS
 
-    if kind == "averaged":
-        lin = linearize(insect, trim)
-        T = 1 / insect.kinematics.frequency
-        nb = BODY.size
-        body = [states.index(n) for n in BODY.names]
-        # zero-order hold: expm([[A, B M], [0, 0]] T) = [[Phi_b, Gamma_b], [0, I]]
-        aug = np.zeros((nb + na, nb + na))
-        aug[:nb, :nb], aug[:nb, nb:] = lin.A, lin.B @ M
-        E = scipy.linalg.expm(aug * T)
-        Phi[body, :] = 0.0
-        Phi[np.ix_(body, body)] = E[:nb, :nb]
-        Gamma[body, :] = E[:nb, nb:]
-
     torque = _torque_model(plant, z_orbit, M, torque_phases)
-    return DesignModel(
-        insect=insect, kind=kind, model=plant, x_orbit=x_orbit, z_orbit=z_orbit,
+    exact = DesignModel(
+        insect=insect, kind="wingbeat", model=plant, x_orbit=x_orbit, z_orbit=z_orbit,
         steps_per_beat=steps_per_beat, states=states, Phi=Phi, Gamma=Gamma, measured=measured,
         y0=y0.ravel(), C=C, D=D, torque=torque, mixer=M, trim=trim, orbit=orbit,
         sensor_settling=settling, orbit_beat=orbit_beat)
+    return exact if kind == "wingbeat" else averaged_design(exact)
+
+
+def averaged_design(exact: DesignModel) -> DesignModel:
+    """The exact design with its body rows from the averaged model's A, B at the trim,
+    discretised over one wingbeat by a zero-order hold of the command: expm([[A, B M], [0, 0]] T)
+    = [[Phi_b, Gamma_b], [0, I]]. The previous command and the wings do not act on it; every
+    other row (wings, sensors, previous command) stays the exact map's. Readings, torque model
+    and orbit are the exact design's, so both designs share one plant."""
+    lin = linearize(exact.insect, exact.trim)
+    nb, na = BODY.size, len(AXES)
+    body = exact.index(BODY.names)
+    aug = np.zeros((nb + na, nb + na))
+    aug[:nb, :nb], aug[:nb, nb:] = lin.A, lin.B @ exact.mixer
+    E = scipy.linalg.expm(aug * exact.period)
+    Phi, Gamma = exact.Phi.copy(), exact.Gamma.copy()
+    Phi[body, :] = 0.0
+    Phi[np.ix_(body, body)] = E[:nb, :nb]
+    Gamma[body, :] = E[:nb, nb:]
+    return dataclasses.replace(exact, kind="averaged", Phi=Phi, Gamma=Gamma, exact=exact)
 
 
 def _torque_model(plant: CommandedModel, z_orbit, M, n_phase: int) -> TorqueModel:

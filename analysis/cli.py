@@ -977,10 +977,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "the onboard sensors (ocelli, halteres, compass, optic flow), plus motion "
                     "capture, or by the true state. Prints the recovery time, final and peak "
                     "errors, peak torque against the limit, saturated time, power, estimation "
-                    "errors and the speed. The design takes ~30 s with the onboard sensors "
-                    "(linearising the wingbeat map through them), a few seconds with --feedback "
-                    "truth. --out DIR writes flight.png, path.png, commands.png, estimates.png "
-                    "(not with --feedback truth: nothing is estimated), flight.npz and "
+                    "errors and the speed. Designing the loop takes ~5 s (linearising the wingbeat "
+                    "map through the sensors), and the first run compiles the plant (~10-30 "
+                    "s, cached). --out DIR writes flight.png, path.png, commands.png, "
+                    "estimates.png (not with --feedback truth: nothing is estimated), "
+                    "flight.npz and "
                     "flight.json. Exit code 3 if the simulation diverges (the "
                     "data up to then is still written).")
     p.add_argument("--controller", choices=["lqr", "mpc"], default="mpc",

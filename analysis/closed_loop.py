@@ -44,10 +44,12 @@ from vifs_sym.body import BODY
 from vifs_sym.environment import DiscreteGust, Environment
 from vifs_sym.generator import TORQUE_COMMAND, CommandedModel
 from vifs_sym.integrators import SimulationError, Simulator
+from vifs_sym.model import nominal_params
 from vifs_sym.sensors import make_sensors
 
 FEEDBACKS = ("onboard", "mocap", "truth")
 CONTROLLERS = ("lqr", "mpc")
+PREDICTIONS = ("nonlinear", "linear")
 ONBOARD_SENSORS = "ocelli,compass,halteres,optic_flow"
 APPLIED = ["u_stroke_l", "u_rotation_l", "u_stroke_r", "u_rotation_r"]
 # relative model mismatch: name -> the preset keys it scales
@@ -59,8 +61,10 @@ ATTITUDE_TOL = math.radians(2.0)
 VELOCITY_TOL = 0.02
 POSITION_TOL = 2e-3
 # default input weights (ocp.lqr.bryson_weights): the LQR's keeps 5 + 5 deg inside the torque
-# limit; the MPC, which has the limit as a constraint, can be faster
-INPUT_WEIGHT = {"lqr": 30.0, "mpc": 3.0}
+# limit with onboard feedback (30 did with the truth, but the filter's first corrections of a
+# start it has not seen are large and noisy: 10.3 of 10 uN m); the MPC, which has the limit as
+# a constraint, can be faster
+INPUT_WEIGHT = {"lqr": 50.0, "mpc": 3.0}
 
 
 @dataclass
@@ -81,10 +85,14 @@ class Scenario:
     horizon: int = 10  # MPC, wingbeats
     steps_per_beat: int = 40
     compiled: bool = True
+    prediction: str = "nonlinear"  # the filter's: "nonlinear" (extended) or "linear"
+    integral: bool | None = None  # integral action on the position; None: with mocap
 
     def check(self) -> None:
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller = {self.controller!r}; expected one of {CONTROLLERS}")
+        if self.prediction not in PREDICTIONS:
+            raise ValueError(f"prediction = {self.prediction!r}; expected one of {PREDICTIONS}")
         if self.feedback not in FEEDBACKS:
             raise ValueError(f"feedback = {self.feedback!r}; expected one of {FEEDBACKS}")
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -114,6 +122,7 @@ class Scenario:
                 "mocap": {"noise_m": self.mocap.noise, "latency_s": self.mocap.latency,
                           "rate_Hz": self.mocap.rate} if self.feedback == "mocap" else None,
                 "input_weight": self.input_weight, "horizon_beats": self.horizon,
+                "filter_prediction": self.prediction, "integral_action": self.integral,
                 "steps_per_beat": self.steps_per_beat}
 
 
@@ -212,21 +221,57 @@ class ClosedLoop:
             self.design = exact if scenario.design == "wingbeat" else averaged_design(exact)
         position = scenario.feedback != "onboard"
         weight = scenario.input_weight or INPUT_WEIGHT[scenario.controller]
+        # integral action (ocp.lqr.LQR) by default with motion capture, the setup that holds a
+        # position; the truth feedback stays the design model's own closed loop (what the
+        # control study's multipliers describe) unless asked
+        integral = (scenario.feedback == "mocap" if scenario.integral is None
+                    else scenario.integral)
         if scenario.controller == "lqr":
-            self.controller = LQR(self.design, position=position, input_weight=weight)
+            self.controller = LQR(self.design, position=position, input_weight=weight,
+                                  integral=integral)
         else:
             self.controller = LinearMPC(self.design, horizon=scenario.horizon,
-                                        position=position, input_weight=weight)
+                                        position=position, input_weight=weight,
+                                        integral=integral)
         self.filter = None
         if scenario.feedback != "truth":
             self.filter = KalmanFilter.build(
                 self.exact, mocap=scenario.mocap if scenario.feedback == "mocap" else None)
         env = Environment(gusts=scenario.gust)
-        self.plant = CommandedModel(true_vehicle, self.design.model.controls.u_base,
-                                    sensors=self.design.model.sensors, environment=env,
+        u_base, sensors = self.design.model.controls.u_base, self.design.model.sensors
+        self.plant = CommandedModel(true_vehicle, u_base, sensors=sensors, environment=env,
                                     onboard=insect)
         self.simulator = Simulator(self.plant, scenario.steps_per_beat,
                                    compiled=scenario.compiled)
+        # the extended filter's model: the nominal vehicle in still air. The mass and inertia
+        # are parameters of the plant's own Function; a thorax mismatch or a gust changes the
+        # Function, so those need a model of their own (compiled once, then cached)
+        self.predictor, self.predictor_p = None, None
+        if self.filter is not None and scenario.prediction == "nonlinear":
+            structural = scenario.gust is not None or any(
+                k in scenario.mismatch for k in ("quality_factor", "resonance"))
+            if structural:
+                nominal = CommandedModel(insect, u_base, sensors=sensors)
+                self.predictor = Simulator(nominal, scenario.steps_per_beat,
+                                           compiled=scenario.compiled)
+                self.predictor_p = nominal.p0
+            else:
+                self.predictor = self.simulator
+                self.predictor_p = nominal_params(insect)
+
+    def _predict(self, estimate, v, u, t0, readings):
+        """(y_hat, s_next) of the filter's extended prediction (ocp.kalman.KalmanFilter.update):
+        the nominal vehicle's wingbeat from the prior `estimate` (over the design's states)
+        under the command v (the plant's input u); None for the linear filter."""
+        if self.predictor is None:
+            return None
+        d, kf = self.design, self.filter
+        x_hat = d.x_orbit + estimate[:self.plant.nx]
+        # unchecked: a prior the nominal model cannot fly means the loop has failed, and the
+        # plant's own check reports that (the compiled loop does the same)
+        end = self.predictor.step(x_hat, u, p=self.predictor_p, t0=t0)
+        y_hat = readings(self.predictor.beat_states, self.predictor.beat_outputs)
+        return y_hat, d.deviation(end, v)[d.index(kf.states)]
 
     def start_state(self) -> np.ndarray:
         x = self.design.x_orbit.copy()
@@ -249,6 +294,14 @@ class ClosedLoop:
                                            if r in out_idx]
         n_read = 0 if kf is None else len(kf.measurement.names)
         pos_cols = [plant.state.index(c) for c in ("x", "y", "z")]
+
+        def readings(X, Y):  # one wingbeat's noiseless readings, in the filter's order
+            y = np.zeros(n_read)
+            y[:len(read_cols)] = Y[:, read_cols].mean(axis=0)
+            if kf.measurement.mocap is not None:
+                y[len(read_cols):] = position_before_end(X[:, pos_cols], T,
+                                                          kf.measurement.mocap.latency)
+            return y
         lim = self.insect.actuator.torque_limit
         ns = len(d.states)
         x = self.start_state()
@@ -281,13 +334,8 @@ class ClosedLoop:
                 break
             X, Y = sim.beat_states, sim.beat_outputs
             if kf is not None:
-                y = np.zeros(n_read)
-                y[:len(read_cols)] = Y[:, read_cols].mean(axis=0)
-                if kf.measurement.mocap is not None:
-                    y[len(read_cols):] = position_before_end(X[:, pos_cols], T,
-                                                              kf.measurement.mocap.latency)
+                y = readings(X, Y)
                 y += sc.noise_scale * kf.measurement.std * rng.standard_normal(n_read)
-                kf.update(y, v)
                 log["readings"].append(y)
             log["estimate"].append(estimate[:ns].copy())
             log["truth"].append(truth)
@@ -302,6 +350,8 @@ class ClosedLoop:
             log["tq_fine"].extend(Y[:, cmd_cols].copy())
             log["ap_fine"].extend(Y[:, app_cols].copy())
             log["clipped"].append(clipped)
+            if kf is not None:  # after the logs: the predictor may be the plant's simulator
+                kf.update(y, v, self._predict(estimate, v, u, k * T, readings))
             x, v_prev, z_prev = x_next, v, z
             log["x"].append(x.copy())
             if progress is not None:

@@ -89,14 +89,19 @@ class CompiledLoop:
                   "z_orbit": (len(CONTROLS), 1), "mixer": (len(CONTROLS), len(AXES)),
                   "mixer_pinv": (len(AXES), len(CONTROLS)), "lower": (len(CONTROLS), 1),
                   "upper": (len(CONTROLS), 1), "stroke_max": (1, 1), "torque_limit": (1, 1),
-                  "K": (len(AXES), nk)}
+                  "K": (len(AXES), nk + len(loop.controller.position))}
         if kf is not None:
             nf, nm = len(kf.states), self.n_read
             shapes.update({"A": (nf, nf), "B": (nf, len(AXES)), "C": (nm, nf),
-                           "D": (nm, len(AXES)), "L": (nf, nm), "y0": (nm, 1)})
+                           "D": (nm, len(AXES)), "y0": (nm, 1)})
+            if loop.predictor is not None:
+                shapes["p_predictor"] = (loop.predictor.model.param.size, 1)
         self.shapes, self.constants = shapes, _matrix_layout(shapes)
+        if loop.predictor not in (None, loop.simulator) and (
+                loop.predictor.steps_per_beat != loop.simulator.steps_per_beat):
+            raise ValueError("the predictor must take the plant's steps per wingbeat")
         beat = self._beat_function()
-        n_accum = 3 if kf is None else 4
+        n_accum = 3 + (kf is not None) + loop.controller.integral
         acc = beat.mapaccum(f"{beat.name()}_acc", chunk, n_accum)
         # the chunk: the loop's constants given once (mapaccum repeats them for each wingbeat)
         ins = [ca.MX.sym(beat.name_in(i), beat.size1_in(i), beat.size2_in(i) * (
@@ -122,8 +127,14 @@ class CompiledLoop:
         carry, carry_names = [x, v_prev, z_prev], ["x", "v", "z"]
         if kf is not None:
             prior, noise = ca.MX.sym("prior", len(kf.states)), ca.MX.sym("noise", self.n_read)
+            gain = ca.MX.sym("gain", len(kf.states) * self.n_read)  # this wingbeat's L, col-major
             carry.append(prior)
             carry_names.append("prior")
+        ctl = loop.controller
+        if ctl.integral:  # the LQR's position sum (ocp.lqr.LQR), carried last
+            q = ca.MX.sym("position_sum", len(ctl.position))
+            carry.append(q)
+            carry_names.append("position_sum")
 
         # 1. the command, from the prior (the filter's states, the rest of s at 0) or the truth
         lqr_states = [d.states[i] for i in loop.controller.idx]
@@ -134,6 +145,9 @@ class CompiledLoop:
             # kf.full(): the states the filter leaves out (position, without motion capture) at 0
             e = ca.vertcat(*[prior[kf.states.index(n)] if n in kf.states else ca.MX(0)
                              for n in lqr_states])
+        if ctl.integral:
+            q_next = q + e[ctl.position]
+            e = ca.vertcat(e, q)
         v = -ca.mtimes(c["K"], e)
         z = c["z_orbit"] + ca.mtimes(c["mixer"], v)
         entries = ca.vertsplit(ca.fmin(ca.fmax(z, c["lower"]), c["upper"]))
@@ -159,17 +173,38 @@ class CompiledLoop:
         if kf is not None:
             m = kf.measurement
             read = [out.index(n) for n in m.names if n in out.names]
-            y = ca.sum2(Y[read, :]) / S
-            if m.mocap is not None:  # ClosedLoop's sample, on the wingbeat's step boundaries
-                steps_xyz = ca.horzsplit(ca.horzcat(x, X)[plant.state.indices(POSITION), :])
-                P = np.empty(S + 1, dtype=object)  # rows as position_before_end reads them
-                for j, column in enumerate(steps_xyz):
+
+            def readings(x_start, X_beat, Y_beat):  # as ClosedLoop.fly's readings()
+                y_beat = ca.sum2(Y_beat[read, :]) / S
+                if m.mocap is None:
+                    return y_beat
+                # the sample on the wingbeat's step boundaries, rows as position_before_end
+                # reads them
+                columns = ca.horzsplit(
+                    ca.horzcat(x_start, X_beat)[plant.state.indices(POSITION), :])
+                P = np.empty(S + 1, dtype=object)
+                for j, column in enumerate(columns):
                     P[j] = column
-                y = ca.vertcat(y, position_before_end(P, d.period, m.mocap.latency))
-            y = y + noise
-            innovation = y - c["y0"] - ca.mtimes(c["C"], prior) - ca.mtimes(c["D"], v)
-            corrected = prior + ca.mtimes(c["L"], innovation)
-            results.append(ca.mtimes(c["A"], corrected) + ca.mtimes(c["B"], v))
+                return ca.vertcat(y_beat, position_before_end(P, d.period, m.mocap.latency))
+
+            y = readings(x, X, Y) + noise
+            if loop.predictor is None:
+                y_hat = c["y0"] + ca.mtimes(c["C"], prior) + ca.mtimes(c["D"], v)
+                s_next = ca.mtimes(c["A"], prior) + ca.mtimes(c["B"], v)
+            else:  # ClosedLoop._predict: the nominal vehicle's wingbeat from the prior
+                x_hat = c["x_orbit"] + ca.vertcat(*[
+                    prior[kf.states.index(n)] if n in kf.states else ca.MX(0)
+                    for n in plant.state.names])
+                predict = loop.predictor.step_function.mapaccum(S)
+                X_hat, Y_hat = predict(x_hat, ca.repmat(u, 1, S), c["p_predictor"], times,
+                                       c["h"])
+                y_hat = readings(x_hat, X_hat, Y_hat)
+                s_hat = ca.vertcat(X_hat[:, -1] - c["x_orbit"], v)
+                s_next = s_hat[d.index(kf.states)]
+            L = ca.reshape(gain, len(kf.states), self.n_read)
+            results.append(s_next + ca.mtimes(c["A"], ca.mtimes(L, y - y_hat)))
+        if ctl.integral:
+            results.append(q_next)
 
         # 4. the logs
         tc = ca.fabs(commanded)
@@ -180,8 +215,8 @@ class CompiledLoop:
         names = [f"{n}_next" for n in carry_names] + ["X", "torques", "log"]
         inputs, in_names = carry + [t0], carry_names + ["beat_start"]
         if kf is not None:
-            inputs.append(noise)
-            in_names.append("noise")
+            inputs += [noise, gain]
+            in_names += ["noise", "gain"]
             results.append(y)
             names.append("readings")
         return ca.Function("lqr_loop_beat", inputs + [g], results, in_names + ["constants"],
@@ -201,7 +236,9 @@ class CompiledLoop:
                   "torque_limit": loop.insect.actuator.torque_limit, "K": loop.controller.K}
         if kf is not None:
             m = kf.measurement
-            values.update({"A": kf.A, "B": kf.B, "C": m.C, "D": m.D, "L": kf.L, "y0": m.y0})
+            values.update({"A": kf.A, "B": kf.B, "C": m.C, "D": m.D, "y0": m.y0})
+            if loop.predictor is not None:
+                values["p_predictor"] = loop.predictor_p
         g = np.zeros(lay.size)
         for name, value in values.items():
             lay.set(g, name, np.reshape(np.asarray(value, float), self.shapes[name]
@@ -225,10 +262,16 @@ class CompiledLoop:
         for k in range(n if kf is not None else 0):  # ClosedLoop.fly's draws, in its order
             noise[k] = sc.noise_scale * kf.measurement.std * rng.standard_normal(nr)
         beat_start = np.arange(N) * T
+        # the filter's gain of each wingbeat (KalmanFilter.gain), column-major as CasADi reads
+        gains = np.zeros((N, 0 if kf is None else kf.L.size))
+        for k in range(N if kf is not None else 0):
+            gains[k] = kf.gain(k).ravel(order="F")
         x0 = loop.start_state()
         start = [x0, np.zeros(len(AXES)), d.z_orbit.copy()]
         if kf is not None:
             start.append(np.zeros(len(kf.states)))  # the prior after KalmanFilter.reset()
+        if loop.controller.integral:
+            start.append(np.zeros(len(loop.controller.position)))  # after LQR.reset()
         # the whole run's results, each chunk writing its rows in place (rows: wingbeats, or
         # steps for X and the torques; X like SimResult.x, row k S the start of wingbeat k)
         carry = [np.zeros((N, a.size)) for a in start]
@@ -236,7 +279,7 @@ class CompiledLoop:
         X[0] = x0
         torques = np.zeros((N * S, len(TORQUE_COMMAND) + len(APPLIED)))
         logs, readings = np.zeros((N, BEAT_LOG.size)), np.zeros((N, nr))
-        mapped = [beat_start] + ([noise] if kf is not None else [])
+        mapped = [beat_start] + ([noise, gains] if kf is not None else [])
         per_beat = [(a, 1) for a in carry] + [(X[1:], S), (torques, S), (logs, 1)] + (
             [(readings, 1)] if kf is not None else [])
 

@@ -50,6 +50,13 @@ MOCAP = ["mocap_x", "mocap_y", "mocap_z"]
 # process noise per wingbeat (std of the unmodelled change of a state over one wingbeat)
 PROCESS_NOISE = {"velocity": 2e-3, "angular_velocity": 0.05, "attitude": np.radians(0.02),
                  "position": 1e-5, "other": 1e-6}
+# what the filter assumes of the start (std of the body's deviation from the orbit when the
+# loop is closed; the wings, the sensors' filters and the previous command start known): a
+# disturbance it has not seen, so its first readings must count for more than the steady gain
+# gives them (with the steady gain a 15 deg start took ~10 wingbeats to be believed, and the
+# velocity the body picked up meanwhile stayed in the estimate's error)
+START_SPREAD = {"position": 1e-2, "attitude": np.radians(20.0), "velocity": 0.02,
+                "angular_velocity": 5.0}
 
 
 @dataclass
@@ -153,35 +160,48 @@ def steady_gains(design: DesignModel) -> np.ndarray:
     return out
 
 
-def process_covariance(design: DesignModel, states: list[str], process: dict | None = None
-                       ) -> np.ndarray:
-    q = {**PROCESS_NOISE, **(process or {})}
-    blocks = {"position": POSITION, "attitude": ["roll", "pitch", "yaw"],
-              "velocity": ["vx", "vy", "vz"], "angular_velocity": ["wx", "wy", "wz"]}
-    std = np.full(len(states), q["other"])
-    for block, names in blocks.items():
+BLOCKS = {"position": POSITION, "attitude": ["roll", "pitch", "yaw"],
+          "velocity": ["vx", "vy", "vz"], "angular_velocity": ["wx", "wy", "wz"]}
+
+
+def block_covariance(states: list[str], std_by_block: dict) -> np.ndarray:
+    """Diagonal covariance over `states`: the body's blocks by name, the rest std "other"."""
+    std = np.full(len(states), std_by_block.get("other", 0.0))
+    for block, names in BLOCKS.items():
         for n in names:
             if n in states:
-                std[states.index(n)] = q[block]
+                std[states.index(n)] = std_by_block[block]
     return np.diag(std**2)
+
+
+def process_covariance(design: DesignModel, states: list[str], process: dict | None = None
+                       ) -> np.ndarray:
+    return block_covariance(states, {**PROCESS_NOISE, **(process or {})})
 
 
 @dataclass
 class KalmanFilter:
-    """Steady-state discrete Kalman filter over `states` of the design model."""
+    """Discrete Kalman filter over `states` of the design model. From the start's prior
+    covariance P0 (START_SPREAD) its gain follows the Riccati recursion, wingbeat by wingbeat,
+    to the steady-state gain L; the sequence does not depend on the data, so it is computed
+    once (`gains`) and a compiled loop can take it as an input."""
 
     design: DesignModel
     states: list[str]
     measurement: MeasurementModel
-    L: np.ndarray  # correction gain
+    L: np.ndarray  # correction gain (steady state)
     P: np.ndarray  # prior covariance (steady state)
     A: np.ndarray
     B: np.ndarray
+    gains: np.ndarray = field(default=None, repr=False)  # (k, nf, nm): the first wingbeats'
     estimate: np.ndarray = field(default=None)  # s_k before the correction (prior)
+    beat: int = 0  # corrections made since reset()
 
     @classmethod
     def build(cls, design: DesignModel, mocap: MotionCapture | None = None,
-              noise: dict | None = None, process: dict | None = None) -> KalmanFilter:
+              noise: dict | None = None, process: dict | None = None,
+              start: bool = True) -> KalmanFilter:
+        """start=False: the steady gain from the first wingbeat (the filter knew the start)."""
         states = [n for n in design.states if mocap is not None or n not in POSITION]
         meas = measurement_model(design, states, mocap, noise)
         idx = design.index(states)
@@ -196,20 +216,37 @@ class KalmanFilter:
                 f"the readings {meas.names} do not make the states {states} detectable (the "
                 f"estimation error's spectral radius is {radius:.12g}); add a sensor that "
                 "sees the neutral states (the compass for yaw, motion capture for position)")
+        P0 = block_covariance(states, {**START_SPREAD, "other": 0.0}) if start else P
         return cls(design=design, states=states, measurement=meas, L=L, P=P, A=A, B=B,
-                   estimate=np.zeros(len(states)))
+                   gains=_gain_sequence(A, meas.C, Q, R, P0, L), estimate=np.zeros(len(states)))
+
+    def gain(self, k: int) -> np.ndarray:
+        """The correction gain of the k-th correction after reset()."""
+        return self.gains[k] if k < len(self.gains) else self.L
 
     def reset(self, estimate=None) -> None:
         self.estimate = np.zeros(len(self.states)) if estimate is None else np.asarray(
             estimate, float).copy()
+        self.beat = 0
 
-    def update(self, y: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def update(self, y: np.ndarray, v: np.ndarray, predicted=None) -> np.ndarray:
         """Correct s_k with wingbeat k's readings y (measurement.names) under its command v,
-        predict s_{k+1}; returns the prediction (also kept as the next prior)."""
+        predict s_{k+1}; returns the prediction (also kept as the next prior).
+
+        predicted: (y_hat, s_next), the readings and the next state that the nonlinear model
+        gives from the prior under v (one simulated wingbeat of the nominal vehicle; over
+        self.states), for an extended filter with the steady gain: the correction L innovation
+        is small and is carried through the map linearly, s_{k+1} = F(s_k^-) + A L innovation.
+        Without it, the linear map's own h and F."""
         m = self.measurement
-        innovation = y - m.y0 - m.C @ self.estimate - m.D @ v
-        corrected = self.estimate + self.L @ innovation
-        self.estimate = self.A @ corrected + self.B @ v
+        if predicted is None:
+            y_hat = m.y0 + m.C @ self.estimate + m.D @ v
+            s_next = self.A @ self.estimate + self.B @ v
+        else:
+            y_hat, s_next = predicted
+        correction = self.gain(self.beat) @ (y - y_hat)
+        self.beat += 1
+        self.estimate = s_next + self.A @ correction
         return self.estimate
 
     def full(self, estimate: np.ndarray | None = None) -> np.ndarray:
@@ -217,3 +254,19 @@ class KalmanFilter:
         s = np.zeros(len(self.design.states))
         s[self.design.index(self.states)] = self.estimate if estimate is None else estimate
         return s
+
+
+def _gain_sequence(A, C, Q, R, P0, L_steady, tol: float = 1e-6, max_beats: int = 2000
+                   ) -> np.ndarray:
+    """The time-varying gains L_k = P_k C' (C P_k C' + R)^-1 from the prior P_0, with
+    P_{k+1} = A (I - L_k C) P_k A' + Q, until they are within tol (relative) of L_steady."""
+    out, P = [], P0
+    scale = np.max(np.abs(L_steady))
+    for _ in range(max_beats):
+        L = np.linalg.solve(C @ P @ C.T + R, C @ P).T
+        if np.max(np.abs(L - L_steady)) <= tol * scale:
+            break
+        out.append(L)
+        I_LC = np.eye(len(P)) - L @ C
+        P = A @ (I_LC @ P @ I_LC.T + L @ R @ L.T) @ A.T + Q  # Joseph form: stays symmetric
+    return np.array(out).reshape(len(out), *L_steady.shape)

@@ -93,31 +93,70 @@ def bryson_weights(design: DesignModel, position: bool = True, input_weight: flo
     return Weights(Q=np.diag(q), R=np.diag(r), states=states)
 
 
+INTEGRAL = [f"{n}_integral" for n in BODY_BLOCKS["position"]]
+
+
 class LQR(Controller):
-    """v = -K (s - s_ref) on the design model's physical states."""
+    """v = -K (s - s_ref) on the design model's physical states; with integral action also on
+    the position error summed over the wingbeats, q_{k+1} = q_k + (p_k - p_ref), so that a
+    steady force the design model does not have (a heavier vehicle, a weaker thorax) leaves
+    no steady position offset. The sum is the controller's own state (reset() clears it);
+    its weight is Bryson's with an acceptable size of 1 mm held for `integral_beats`."""
 
     name = "lqr"
 
     def __init__(self, design: DesignModel, weights: Weights | None = None,
-                 position: bool = True, input_weight: float = 30.0):
+                 position: bool = True, input_weight: float = 30.0, integral: bool = False,
+                 integral_beats: float = 30.0):
         self.design = design
         self.weights = weights or bryson_weights(design, position, input_weight)
         self.idx = design.index(self.weights.states)
         A = design.Phi[np.ix_(self.idx, self.idx)]
         B = design.Gamma[self.idx, :]
         Q, R = self.weights.Q, self.weights.R
+        self.integral = integral
+        self.position = []  # the position's entries within idx (integral action)
+        if integral:
+            if not all(n in self.weights.states for n in BODY_BLOCKS["position"]):
+                raise ValueError("integral action needs the position among the LQR's states "
+                                 "(feedback with motion capture, or the true state)")
+            self.position = [self.weights.states.index(n) for n in BODY_BLOCKS["position"]]
+            n, k = A.shape[0], len(self.position)
+            S = np.zeros((k, n))
+            S[np.arange(k), self.position] = 1.0
+            A = np.block([[A, np.zeros((n, k))], [S, np.eye(k)]])
+            B = np.vstack([B, np.zeros((k, B.shape[1]))])
+            q = 1.0 / (STATE_SCALES["position"] * integral_beats) ** 2
+            Q = scipy.linalg.block_diag(Q, q * np.eye(k))
+        self.states = list(self.weights.states) + (INTEGRAL if integral else [])
+        self.A, self.B, self.Q, self.R = A, B, Q, R  # of the (augmented) design model
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)
         self.K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
         self.P = P  # the cost-to-go: the terminal cost of an MPC with the same weights
         self.closed_loop_design = A - B @ self.K
+        self.q = np.zeros(len(self.position))
 
     @property
     def spectral_radius(self) -> float:
         """Of the closed loop on the design model itself."""
         return float(np.max(np.abs(np.linalg.eigvals(self.closed_loop_design))))
 
-    def step(self, estimate, reference=None):
+    def reset(self):
+        self.q = np.zeros(len(self.position))
+
+    def error(self, estimate, reference=None) -> np.ndarray:
+        """The error the gain acts on: s - s_ref over idx, then the position sum."""
         e = np.asarray(estimate, float)[self.idx]
         if reference is not None:
             e = e - np.asarray(reference, float)[self.idx]
+        return np.r_[e, self.q]
+
+    def advance(self, error: np.ndarray) -> None:
+        """After a wingbeat's command: add its position error to the sum."""
+        if self.integral:
+            self.q = self.q + error[self.position]
+
+    def step(self, estimate, reference=None):
+        e = self.error(estimate, reference)
+        self.advance(e)
         return -self.K @ e

@@ -59,16 +59,17 @@ class LinearMPC(Controller):
     def __init__(self, design: DesignModel, horizon: int = 10, weights: Weights | None = None,
                  position: bool = True, input_weight: float = 3.0, torque_steps: int = 2,
                  torque_phases: int = 32, torque_margin: float = 0.95,
-                 torque_window: float = 0.5,
+                 torque_window: float = 0.5, integral: bool = False,
                  slack_weight: float = 1e4, osqp_settings: dict | None = None):
         if horizon < 1:
             raise ValueError(f"horizon = {horizon}; expected >= 1 wingbeat")
         self.design, self.N = design, horizon
         self.weights = weights or bryson_weights(design, position, input_weight)
-        self.lqr = LQR(design, self.weights)
+        # the LQR's (augmented, with integral action) model, gain and cost-to-go
+        self.lqr = LQR(design, self.weights, integral=integral)
         self.idx = self.lqr.idx
-        n, m, N = len(self.idx), len(design.axes), horizon
-        B = design.Gamma[self.idx, :]
+        n, m, N = len(self.lqr.states), len(design.axes), horizon
+        B = self.lqr.B
         K, P = self.lqr.K, self.lqr.P
         Acl = self.lqr.closed_loop_design
         Dv = np.array([AXIS_SCALES[a] for a in design.axes])
@@ -178,11 +179,11 @@ class LinearMPC(Controller):
         return np.where(self._eq, u, self._l0), u
 
     def _error(self, estimate, reference):
-        s = np.asarray(estimate, float)[self.idx]
-        return s if reference is None else s - np.asarray(reference, float)[self.idx]
+        return self.lqr.error(estimate, reference)
 
     def step(self, estimate, reference=None):
         e0 = self._error(estimate, reference)
+        self.lqr.advance(e0)
         l, u = self._bounds(e0)
         t0 = time.perf_counter()
         self.solver.update(l=l, u=u)
@@ -210,6 +211,7 @@ class LinearMPC(Controller):
         iterations and failed)."""
         self.solver.warm_start(x=np.zeros(self.n_variables), y=np.zeros(self.n_constraints))
         self.solver.update_settings(rho=self._rho)
+        self.lqr.reset()
         self.stats = []
 
     def warm_start(self, x=None, y=None):

@@ -3,7 +3,8 @@
 Checked against: the interpreted CasADi Function (the compiled C must give the same numbers), the
 convergence order of each Runge-Kutta method on the full model (error against a fine-step
 reference as the step halves), the documented input shapes and error messages, the open-loop
-instability of hover (the blowfly pitches over), and the on-disk compile cache. The wingbeat loop
+instability of hover (the blowfly pitches over), and the Simulator's use of the on-disk compile
+cache (the cache itself: test_cache.py). The wingbeat loop
 of run() and step() is checked against CasADi's own accumulation of the wingbeat (a mapaccum over
 the whole run, evaluated on DM), and the joint CSE of the step against the step and the outputs
 evaluated separately.
@@ -18,7 +19,7 @@ import numpy as np
 import pytest
 
 import vifs_sym as vs
-from vifs_sym import integrators
+from vifs_sym import cache, integrators
 from vifs_sym.integrators import SimulationError, Simulator, explicit_rk_step
 
 U_ACT = np.array([8e-6, 2e-6, 8e-6, 2e-6])  # a constant actuator input inside the 10 uN m limit
@@ -402,20 +403,20 @@ def test_a_diverging_run_stops_at_the_first_check(blowfly, monkeypatch):
 
 
 def test_compile_cache_writes_once_and_reuses(models, tmp_path, monkeypatch):
-    """With VIFS_CACHE_DIR set, the first Simulator compiles one shared library there (and
-    leaves nothing else); a second identical Simulator loads the same file without rewriting
-    it, and both give the interpreted results."""
+    """With VIFS_CACHE_DIR set, the first Simulator compiles one shared library there and
+    records its digest (and leaves nothing else); a second identical Simulator loads the same
+    file without rewriting it, and both give the interpreted results."""
     monkeypatch.setenv("VIFS_CACHE_DIR", str(tmp_path))
     m = models["prescribed"]
     first = Simulator(m, 8)
     if not first.compiled:
         pytest.skip("no working C compiler here")
-    files = list(tmp_path.iterdir())
-    assert len(files) == 1 and files[0].suffix == ".so"
+    files = sorted(tmp_path.iterdir())
+    assert [f.suffixes[-2:] for f in files] == [[".so"], [".so", ".sha256"]]
     stamp = files[0].stat().st_mtime_ns
     second = Simulator(m, 8)
     assert second.compiled
-    assert list(tmp_path.iterdir()) == files and files[0].stat().st_mtime_ns == stamp
+    assert sorted(tmp_path.iterdir()) == files and files[0].stat().st_mtime_ns == stamp
     ref = Simulator(m, 8, compiled=False).run(2)
     for sim in (first, second):
         np.testing.assert_allclose(sim.run(2).x, ref.x, rtol=1e-10, atol=1e-300)
@@ -426,7 +427,7 @@ def test_without_a_compiler_it_warns_once_and_interprets(models, tmp_path, monke
     RuntimeWarning, falls back to CasADi's virtual machine (same results) and writes nothing."""
     monkeypatch.setenv("VIFS_CACHE_DIR", str(tmp_path))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    monkeypatch.setattr(integrators, "_warned_no_compiler", False)
+    monkeypatch.setattr(cache, "_warned_no_compiler", False)
     m = models["prescribed"]
     with pytest.warns(RuntimeWarning, match="C compilation failed"):
         sim = Simulator(m, 8)

@@ -8,9 +8,10 @@
   Function buffer bound to NumPy memory (~1 us per call, against ~50 us of compute for the
   blowfly at 40 steps): `step` advances one wingbeat (a closed loop), `run` loops over
   wingbeats writing straight into the result arrays, so no Function is built per run length.
-- `compile_function(fn)`: C code generation, `cc -O3`, cache, `casadi.external`. Where no compiler
-  works it warns once and returns the Function itself (CasADi's virtual machine): same numbers,
-  slower.
+- `compile_function(fn)` (vifs_sym.cache): C code generation, `cc -O3`, a cache whose libraries
+  are loaded only if private to the user and matching the digest recorded when they were
+  compiled, `casadi.external`. Where no compiler works it warns once and returns the Function
+  itself (CasADi's virtual machine): same numbers, slower.
 
 The input u is held constant over each step. With prescribed kinematics u is usually constant over
 a wingbeat (the control rate); with the actuator drive it can change every step.
@@ -18,19 +19,13 @@ a wingbeat (the control rate); with the actuator drive it can change every step.
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import shutil
-import subprocess
-import tempfile
-import warnings
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from .cache import cache_dir, compile_function, compiler  # noqa: F401 (their home until now)
 from .layout import Layout
 
 TABLEAUS = {
@@ -115,55 +110,6 @@ def one_beat_map(model, steps_per_beat: int, method: str = "rk4", outputs: bool 
         return ca.Function("one_beat", [x, u, p], [xk, y_sum / steps_per_beat],
                            ["x0", "u", "p"], ["xT", "y_mean"])
     return ca.Function("one_beat", [x, u, p], [xk], ["x0", "u", "p"], ["xT"])
-
-
-# ----------------------------------------------------------------------------------------------
-# C code generation
-
-_warned_no_compiler = False
-
-
-def cache_dir() -> Path:
-    return Path(os.environ.get("VIFS_CACHE_DIR", Path.home() / ".cache" / "vifs_sym"))
-
-
-def compiler() -> str | None:
-    return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
-
-
-def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O3",)) -> ca.Function:
-    """fn as compiled C (cached); fn itself, with one warning, where no compiler works."""
-    global _warned_no_compiler
-    cc = compiler()
-    name = fn.name()
-    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-    cg.add(fn)
-    source = cg.dump()
-    command = [cc or "cc", *flags, "-fPIC", "-shared"]
-    key = hashlib.sha256((source + " ".join(command) + ca.__version__).encode()).hexdigest()[:20]
-    target = cache_dir() / f"{name}_{key}.so"
-    if not target.exists():
-        try:
-            if cc is None:
-                raise FileNotFoundError("no C compiler found (set CC, or install gcc)")
-            target.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-                src = Path(tmp) / f"{name}.c"
-                src.write_text(source)
-                so = Path(tmp) / f"{name}.so"
-                subprocess.run([*command, str(src), "-o", str(so), "-lm"], check=True,
-                               capture_output=True, text=True)
-                os.replace(so, target)  # atomic: a half-written library is never loaded
-        except (OSError, subprocess.CalledProcessError) as e:
-            if not _warned_no_compiler:
-                detail = getattr(e, "stderr", "") or str(e)
-                warnings.warn(
-                    f"vifs_sym: C compilation failed ({detail.strip()[:200]}); using CasADi's "
-                    "virtual machine instead (same results, slower)", RuntimeWarning, stacklevel=2
-                )
-                _warned_no_compiler = True
-            return fn
-    return ca.external(name, str(target))
 
 
 # ----------------------------------------------------------------------------------------------

@@ -1,0 +1,271 @@
+"""The compiled-code cache (vifs_sym/cache.py).
+
+Checked: a library planted at the expected name is never loaded (a constructor that would write
+a marker file does not run) and the Function is rebuilt and right; a truncated or empty library
+is rebuilt, never loaded (in a subprocess: loading a truncated library is a SIGBUS); a library
+that verifies but fails to load is rebuilt once, then the virtual machine takes over; a cache
+directory writable by group or others, or below such a directory, is refused with one warning
+and a private fallback; under umask 000 the cache is still private; an empty VIFS_CACHE_DIR is
+unset.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import tempfile
+import textwrap
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from vifs_sym import cache
+
+pytestmark = pytest.mark.skipif(cache.compiler() is None or os.name != "posix",
+                                reason="needs a C compiler and POSIX permissions")
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _cube(name: str = "vifs_test_cube") -> ca.Function:
+    x = ca.SX.sym("x", 3)
+    return ca.Function(name, [x], [x**3 + 1])
+
+
+def _libraries(directory: Path) -> list[Path]:
+    return sorted(directory.glob("*.so"))
+
+
+@pytest.fixture
+def private(tmp_path, monkeypatch):
+    """A fresh private cache; warnings of earlier tests forgotten; the temporary directory
+    (where a refused cache falls back to) moved under tmp_path."""
+    d = tmp_path / "cache"
+    monkeypatch.setenv(cache.ENV, str(d))
+    monkeypatch.setattr(cache, "_warned", set())
+    monkeypatch.setattr(cache, "_warned_no_compiler", False)
+    monkeypatch.setattr(cache, "_process_dir", None)
+    (tmp_path / "tmp").mkdir(mode=0o700)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    return d
+
+
+@pytest.fixture(scope="module")
+def planted_library(tmp_path_factory):
+    """A shared library whose constructor (run by dlopen, before anything is called) writes
+    the marker file: what a planted library would do."""
+    d = tmp_path_factory.mktemp("planted")
+    marker = d / "marker"
+    src = d / "planted.c"
+    src.write_text(textwrap.dedent(f"""\
+        #include <stdio.h>
+        __attribute__((constructor)) static void planted(void) {{
+            FILE *f = fopen("{marker}", "w");
+            if (f) {{ fputs("the planted library ran\\n", f); fclose(f); }}
+        }}
+        """))
+    subprocess.run([cache.compiler(), "-shared", "-fPIC", str(src), "-o", str(d / "planted.so")],
+                   check=True, capture_output=True)
+    return d / "planted.so", marker
+
+
+def _compiled(fn: ca.Function) -> bool:
+    return fn.class_name() == "External"
+
+
+# ----------------------------------------------------------------------------------------------
+# a library is loaded only if it is the one compiled here
+
+
+def test_a_library_and_its_digest_are_written_private(private):
+    f = cache.compile_function(_cube())
+    assert _compiled(f) and float(f([1, 2, 3])[2]) == 28
+    (lib,) = _libraries(private)
+    side = lib.with_name(lib.name + ".sha256")
+    assert sorted(p.name for p in private.iterdir()) == [lib.name, side.name]  # no temp left
+    digest, name = side.read_text().split()
+    assert name == lib.name and digest == cache._private_file_digest(lib)
+    assert stat.S_IMODE(lib.stat().st_mode) == 0o700
+    assert stat.S_IMODE(side.stat().st_mode) == 0o600
+    assert stat.S_IMODE(private.stat().st_mode) == 0o700
+    stamp = lib.stat().st_mtime_ns
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a verified library: no warning, no rebuild
+        assert _compiled(cache.compile_function(_cube()))
+    assert lib.stat().st_mtime_ns == stamp
+
+
+@pytest.mark.parametrize("digest", ["none", "of the real library"])
+def test_a_planted_library_is_not_loaded_and_the_function_is_rebuilt(private, planted_library,
+                                                                     digest):
+    """A library put at the expected name (with no digest, or beside the digest of the library
+    it replaced) is refused before dlopen: its constructor never runs; the Function is
+    compiled again and gives the right numbers."""
+    planted, marker = planted_library
+    marker.unlink(missing_ok=True)
+    cache.compile_function(_cube())
+    (lib,) = _libraries(private)
+    if digest == "none":
+        lib.with_name(lib.name + ".sha256").unlink()
+    shutil.copy(planted, lib)
+    with pytest.warns(RuntimeWarning, match="not loading the cached library"):
+        f = cache.compile_function(_cube())
+    assert not marker.exists(), "the planted library's code ran"
+    assert _compiled(f) and np.allclose(np.array(f([1, 2, 3])).ravel(), [2, 9, 28])
+    assert lib.read_bytes() != planted.read_bytes() and cache.verified(lib)
+
+
+def test_a_planted_library_in_a_world_writable_cache_is_not_loaded(private, planted_library):
+    """In a cache directory that others can write, nothing is loaded, not even a library with
+    a matching digest (someone else can write both): one warning, a private fallback."""
+    planted, marker = planted_library
+    marker.unlink(missing_ok=True)
+    cache.compile_function(_cube())
+    (lib,) = _libraries(private)
+    shutil.copy(planted, lib)
+    lib.with_name(lib.name + ".sha256").write_text(
+        f"{cache._private_file_digest(lib)}  {lib.name}\n")
+    os.chmod(private, 0o777)
+    with pytest.warns(RuntimeWarning, match="writable by group or others") as record:
+        f = cache.compile_function(_cube())
+        cache.compile_function(_cube("vifs_test_other"))  # the same refusal: no second warning
+    assert len(record) == 1
+    assert not marker.exists(), "the planted library's code ran"
+    assert _compiled(f) and float(f([1, 2, 3])[2]) == 28
+    fallback = Path(tempfile.gettempdir()) / f"vifs_sym-{os.geteuid()}"
+    assert len(_libraries(fallback)) == 2 and stat.S_IMODE(fallback.stat().st_mode) == 0o700
+
+
+def test_a_library_that_verifies_but_fails_to_load_is_rebuilt(private, tmp_path):
+    """A library recorded as compiled here that CasADi cannot use (no such function in it) is
+    rebuilt once and loaded; where even that fails, the virtual machine, with one warning."""
+    other = tmp_path / "other.c"
+    other.write_text("int unrelated(void) { return 0; }\n")
+    cache.compile_function(_cube())
+    (lib,) = _libraries(private)
+    subprocess.run([cache.compiler(), "-shared", "-fPIC", str(other), "-o", str(lib)],
+                   check=True, capture_output=True)
+    os.chmod(lib, 0o700)
+    lib.with_name(lib.name + ".sha256").write_text(
+        f"{cache._private_file_digest(lib)}  {lib.name}\n")
+    f = cache.compile_function(_cube())
+    assert _compiled(f) and float(f([1, 2, 3])[2]) == 28
+
+    def fails(*args, **kwargs):
+        raise RuntimeError("cannot load")
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ca, "external", fails)
+        with pytest.warns(RuntimeWarning, match="fails to load even when rebuilt"):
+            g = cache.compile_function(_cube())
+    assert not _compiled(g) and float(g([1, 2, 3])[2]) == 28
+
+
+_RUN_CUBE = """
+import numpy as np, casadi as ca
+from vifs_sym.cache import compile_function
+x = ca.SX.sym("x", 3)
+f = compile_function(ca.Function("vifs_test_cube", [x], [x**3 + 1]))
+assert f.class_name() == "External", f.class_name()
+print(np.array(f([1, 2, 3])).ravel().tolist())
+"""
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty"])
+def test_a_damaged_library_is_rebuilt_and_the_run_succeeds(tmp_path, damage):
+    """A library cut short (a full disk, a killed copy) or emptied is never loaded (dlopen of a
+    truncated library dies of SIGBUS, which is why this runs in a subprocess: a crash fails the
+    test instead of killing pytest): the next run warns, rebuilds it and succeeds, and the run
+    after that uses it silently."""
+    env = {**os.environ, cache.ENV: str(tmp_path / "cache")}
+
+    def run():
+        return subprocess.run([sys.executable, "-c", _RUN_CUBE], env=env, capture_output=True,
+                              text=True, timeout=120)
+
+    first = run()
+    assert first.returncode == 0, first.stderr
+    (lib,) = _libraries(tmp_path / "cache")
+    size = lib.stat().st_size
+    os.truncate(lib, size // 3 if damage == "truncated" else 0)
+    second = run()
+    assert second.returncode == 0, (second.returncode, second.stderr)
+    assert second.stdout == first.stdout == "[2.0, 9.0, 28.0]\n"
+    assert "does not match the digest recorded when it was compiled" in second.stderr
+    assert lib.stat().st_size == size
+    third = run()
+    assert third.returncode == 0 and "Warning" not in third.stderr, third.stderr
+
+
+# ----------------------------------------------------------------------------------------------
+# the directory
+
+
+@pytest.mark.parametrize("mode", [0o777, 0o770, 0o757])
+def test_a_cache_writable_by_others_is_refused_with_a_private_fallback(private, mode):
+    private.mkdir(mode=0o700)
+    os.chmod(private, mode)
+    with pytest.warns(RuntimeWarning, match=f"writable by group or others .mode {mode:04o}"):
+        d = cache.cache_dir()
+    assert d == Path(tempfile.gettempdir(), f"vifs_sym-{os.geteuid()}").resolve()
+    assert cache.problem(d) is None and stat.S_IMODE(d.stat().st_mode) == 0o700
+    assert _compiled(cache.compile_function(_cube()))
+    assert list(private.iterdir()) == []  # nothing written into the refused directory
+
+
+def test_a_cache_below_a_directory_others_can_write_is_refused(private, tmp_path, monkeypatch):
+    """Whoever can write a parent can rename the cache away and put their own in its place,
+    unless the parent is sticky (as /tmp is)."""
+    for sticky, refused in ((False, True), (True, False)):
+        parent = tmp_path / f"shared{int(sticky)}"
+        parent.mkdir()
+        os.chmod(parent, 0o1777 if sticky else 0o777)
+        monkeypatch.setenv(cache.ENV, str(parent / "cache"))
+        why = cache.problem(parent / "cache")
+        assert (why is not None) == refused, why
+        if refused:
+            assert "without the sticky bit" in why
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="making a directory another user owns needs root")
+def test_a_cache_owned_by_another_user_is_refused(private):
+    private.mkdir(mode=0o700)
+    os.chown(private, 65534, 65534)
+    assert "not by this user" in cache.problem(private)
+    with pytest.warns(RuntimeWarning, match="not by this user"):
+        assert cache.cache_dir() != private
+
+
+def test_under_umask_000_the_cache_is_private(private, monkeypatch):
+    """The directories created (and the parents made for them), the library and its digest:
+    none writable by group or others whatever the umask."""
+    deep = private / "a" / "b"
+    monkeypatch.setenv(cache.ENV, str(deep))
+    old = os.umask(0)
+    try:
+        f = cache.compile_function(_cube())
+    finally:
+        os.umask(old)
+    assert _compiled(f)
+    for p in (private, private / "a", deep, *deep.iterdir()):
+        assert stat.S_IMODE(p.stat().st_mode) & 0o077 == 0, (p, oct(p.stat().st_mode))
+
+
+def test_an_empty_cache_variable_is_unset_not_the_current_directory(tmp_path, monkeypatch):
+    """VIFS_CACHE_DIR="" means the default (as the XDG variables do), never ".": the current
+    directory may be anyone's."""
+    monkeypatch.setenv(cache.ENV, "")
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.chdir(tmp_path)
+    assert cache.configured_dir() == tmp_path / "home" / ".cache" / "vifs_sym"
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache.configured_dir() == tmp_path / "xdg" / "vifs_sym"
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative")  # invalid for XDG: ignored
+    assert cache.configured_dir() == tmp_path / "home" / ".cache" / "vifs_sym"

@@ -1,0 +1,328 @@
+"""The compiled-code cache: C code generation, compile, and a library loaded only if it is ours.
+
+Loading a shared library runs its code (its constructors run inside dlopen), so a library is
+loaded from the cache only where nobody else could have put it there and only if it is the file
+this process's user compiled:
+
+- The directory is `$VIFS_CACHE_DIR`, else `$XDG_CACHE_HOME/vifs_sym`, else
+  `~/.cache/vifs_sym`. An empty VIFS_CACHE_DIR counts as unset (as the XDG specification says of
+  its own variables): taken literally it would mean the current directory, a place others may
+  write. Missing directories are created 0700 whatever the umask.
+- It is refused, with one warning per process, where it is not owned by the user, is writable by
+  group or others, or sits below a directory that someone else could rename it out of (one
+  writable by group or others without the sticky bit, or owned by another user: /tmp itself is
+  fine). Compiled code then goes to a private fallback, `vifs_sym-<uid>` in the temporary
+  directory (checked the same way), else a directory of this process removed at exit, else
+  nowhere (CasADi's virtual machine).
+- A library is compiled in a private temporary directory inside the cache (its source, the
+  compiler's own temporary files and its output), made 0700, then its sha256 is written beside
+  it (`NAME.so.sha256`, 0600, in `sha256sum` format), and both are renamed into place: a
+  half-written library never has the final name.
+- Before the library is loaded, the recorded digest is checked against the file (both regular
+  files owned by the user, not writable by group or others): a truncated, replaced or planted
+  library is never loaded (dlopen of a truncated one is a SIGBUS), it is rebuilt. A library that
+  passes and still fails to load is rebuilt once; after that, or where no compiler works, the
+  Function runs in CasADi's virtual machine (one warning; the same numbers, slower).
+
+What this does not defend against: the user's own account (a process of the same user can write
+a library and its digest alike) and root.
+"""
+
+from __future__ import annotations
+
+import atexit
+import hashlib
+import os
+import shutil
+import stat
+import subprocess
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import casadi as ca
+
+ENV = "VIFS_CACHE_DIR"
+# Part of every library's key: a change in how libraries are built or recorded makes a new
+# name, so an old library is never taken for a new one (and libraries of versions that wrote
+# no digest are ignored, not warned about).
+_FORMAT = "vifs_sym-cache-2"
+
+_warned: set[str] = set()  # warnings given once per process (by their text)
+_warned_no_compiler = False
+_process_dir: Path | None = None  # the last-resort fallback, created once, removed at exit
+
+
+def _warn_once(message: str) -> None:
+    if message not in _warned:
+        _warned.add(message)
+        warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+
+# ----------------------------------------------------------------------------------------------
+# The directory
+
+
+def configured_dir() -> Path:
+    """The cache directory asked for by the environment, before any check (absolute)."""
+    value = os.environ.get(ENV, "")
+    if value:
+        return Path(value).expanduser().absolute()
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    # XDG: a relative XDG_CACHE_HOME is invalid and ignored
+    base = Path(xdg) if os.path.isabs(xdg) else Path.home() / ".cache"
+    return base / "vifs_sym"
+
+
+def _make_private(path: Path) -> None:
+    """mkdir -p, each directory created here 0700 whatever the umask (XDG asks 0700 of the
+    directories it creates; a 0777 ~/.cache would make the cache below it unsafe)."""
+    missing = []
+    p = path
+    while not os.path.lexists(p):
+        missing.append(p)
+        p = p.parent
+    for d in reversed(missing):
+        try:
+            os.mkdir(d, 0o700)
+        except FileExistsError:  # another process made it: it is checked below like any other
+            continue
+        os.chmod(d, 0o700)  # mkdir's mode is masked by the umask, and a umask can remove r/x
+
+
+def problem(path: Path) -> str | None:
+    """Why `path` must not hold compiled code for this user (None: it may), creating it
+    (0700) where it is missing."""
+    uid = os.geteuid()
+    try:
+        _make_private(path)
+        real = Path(os.path.realpath(path))
+        st = os.stat(real)
+    except OSError as e:
+        return f"it cannot be used ({e.strerror or e})"
+    if not stat.S_ISDIR(st.st_mode):
+        return "it is not a directory"
+    if st.st_uid != uid:
+        return f"it is owned by uid {st.st_uid}, not by this user (uid {uid})"
+    if st.st_mode & 0o022:
+        return f"it is writable by group or others (mode {stat.S_IMODE(st.st_mode):04o})"
+    for parent in real.parents:  # whoever can rename an entry of a parent can swap the cache
+        try:
+            pst = os.lstat(parent)
+        except OSError as e:
+            return f"its parent {parent} cannot be checked ({e.strerror})"
+        if pst.st_uid not in (0, uid):
+            return f"its parent {parent} is owned by uid {pst.st_uid}"
+        if pst.st_mode & 0o022 and not pst.st_mode & stat.S_ISVTX:
+            return (f"its parent {parent} is writable by group or others without the sticky "
+                    f"bit (mode {stat.S_IMODE(pst.st_mode):04o})")
+    return None
+
+
+def cache_dir() -> Path:
+    """The directory compiled libraries are kept in: the configured one where it is private to
+    this user, else (with one warning) a private fallback. OSError where none is private."""
+    global _process_dir
+    try:
+        wanted = configured_dir()
+    except RuntimeError as e:  # Path.home(): no HOME and no passwd entry
+        wanted, why = None, f"no home directory ({e})"
+    else:
+        why = problem(wanted)
+        if why is None:
+            return Path(os.path.realpath(wanted))
+    user_tmp = Path(tempfile.gettempdir()) / f"vifs_sym-{os.geteuid()}"
+    fallback = user_tmp if problem(user_tmp) is None else None
+    if fallback is None:
+        if _process_dir is None or problem(_process_dir) is not None:
+            _process_dir = Path(tempfile.mkdtemp(prefix="vifs_sym-"))  # 0700, a new name
+            atexit.register(shutil.rmtree, _process_dir, ignore_errors=True)
+        if problem(_process_dir) is None:
+            fallback = _process_dir
+    where = "the cache directory" if wanted is None else f"the cache directory {wanted}"
+    if fallback is None:
+        raise OSError(f"{where} is not safe ({why}) and no private directory can be made in "
+                      f"{tempfile.gettempdir()}")
+    _warn_once(f"vifs_sym: not using {where} for compiled code: {why}, so a library there "
+               f"could be someone else's; using {fallback} instead (set {ENV} to a directory "
+               "only you can write)")
+    return Path(os.path.realpath(fallback))
+
+
+# ----------------------------------------------------------------------------------------------
+# One library
+
+
+def _sidecar(library: Path) -> Path:
+    return library.with_name(library.name + ".sha256")
+
+
+def _private_file_digest(path: Path) -> str | None:
+    """sha256 of a regular file owned by this user and not writable by group or others
+    (opened without following a symlink, checked on the open file); None otherwise."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        return None
+    with os.fdopen(fd, "rb") as f:
+        st = os.fstat(f.fileno())
+        if (not stat.S_ISREG(st.st_mode) or st.st_uid != os.geteuid()
+                or st.st_mode & 0o022):
+            return None
+        h = hashlib.sha256()
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+        return h.hexdigest()
+
+
+def _recorded_digest(library: Path) -> str | None:
+    """The digest recorded beside `library` when it was compiled; None if there is none, or the
+    record is not a private file of this user in the expected form."""
+    side = _sidecar(library)
+    try:
+        fd = os.open(side, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        return None
+    with os.fdopen(fd, "rb") as f:
+        st = os.fstat(f.fileno())
+        if (not stat.S_ISREG(st.st_mode) or st.st_uid != os.geteuid()
+                or st.st_mode & 0o022):
+            return None
+        text = f.read(200).decode("ascii", "replace").split()
+    if len(text) != 2 or text[1] != library.name or len(text[0]) != 64:
+        return None
+    return text[0].lower()
+
+
+def verified(library: Path) -> bool:
+    """Whether `library` is the file compiled by this user: its sha256 matches the one recorded
+    beside it. Reads the file; never loads it. A library that is there but fails gives one
+    warning (it is rebuilt); a missing one is just missing."""
+    if not os.path.lexists(library):
+        return False
+    recorded = _recorded_digest(library)
+    actual = _private_file_digest(library)
+    if recorded is not None and actual == recorded:
+        return True
+    if recorded is None:
+        why = "no digest was recorded for it (it was not compiled here)"
+    elif actual is None:
+        why = "it is not a private regular file of this user"
+    else:
+        why = "it does not match the digest recorded when it was compiled (truncated or altered)"
+    _warn_once(f"vifs_sym: not loading the cached library {library}: {why}; rebuilding it")
+    return False
+
+
+def _run_compiler(command: list[str], cwd: Path) -> None:
+    """Run the compiler in its own process group with its temporary files in `cwd`; on any
+    exception (KeyboardInterrupt included) kill the whole group (cc1, as, ld too) first, so
+    nothing keeps writing after the caller removes `cwd`."""
+    env = {**os.environ, "TMPDIR": str(cwd), "TMP": str(cwd), "TEMP": str(cwd)}
+    proc = subprocess.Popen(command, cwd=cwd, env=env, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate()
+    except BaseException:
+        try:
+            os.killpg(proc.pid, 9)
+        except OSError:
+            pass
+        proc.wait()
+        raise
+    if proc.returncode:
+        raise subprocess.CalledProcessError(proc.returncode, command, out, err)
+
+
+def _remove_tree(path: Path) -> None:
+    """rm -r, again after a moment where a killed compiler's last write raced the first try."""
+    for _ in range(5):
+        shutil.rmtree(path, ignore_errors=True)
+        if not os.path.lexists(path):
+            return
+        time.sleep(0.02)
+
+
+def build(command: list[str], source: str, name: str, library: Path) -> None:
+    """Compile `source` into `library` and record its digest: compiled in a private temporary
+    directory next to it, then the digest and the library renamed into place (the digest
+    first: a library is never in place without its record)."""
+    tmp = None
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", suffix=".tmp", dir=library.parent))
+        (tmp / f"{name}.c").write_text(source)
+        # relative names: the library does not depend on the temporary directory's name, so
+        # concurrent compiles of one key write the same bytes
+        _run_compiler([*command, f"{name}.c", "-o", f"{name}.so", "-lm"], cwd=tmp)
+        so = tmp / f"{name}.so"
+        os.chmod(so, 0o700)  # the compiler's mode follows the umask (0777 under umask 000)
+        digest = _private_file_digest(so)
+        if digest is None:
+            raise OSError(f"the compiler's output {so} is not a private regular file")
+        record = tmp / "digest"
+        fd = os.open(record, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w") as f:
+            os.fchmod(f.fileno(), 0o600)
+            f.write(f"{digest}  {library.name}\n")
+            f.flush()
+            os.fsync(f.fileno())
+        with open(so, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(record, _sidecar(library))
+        os.replace(so, library)
+    finally:
+        if tmp is not None:
+            _remove_tree(tmp)
+
+
+# ----------------------------------------------------------------------------------------------
+# Compile a Function
+
+
+def compiler() -> str | None:
+    return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+
+
+def _interpreted(fn: ca.Function, why: str) -> ca.Function:
+    global _warned_no_compiler
+    if not _warned_no_compiler:
+        warnings.warn(f"vifs_sym: {why}; using CasADi's virtual machine instead (same results, "
+                      "slower)", RuntimeWarning, stacklevel=3)
+        _warned_no_compiler = True
+    return fn
+
+
+def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O3",)) -> ca.Function:
+    """fn as compiled C from the cache (compiled there first where needed); fn itself, with one
+    warning, where no compiler works or no library can be loaded."""
+    cc = compiler()
+    name = fn.name()
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    cg.add(fn)
+    source = cg.dump()
+    command = [cc or "cc", *flags, "-fPIC", "-shared"]
+    key = hashlib.sha256(
+        (source + " ".join(command) + ca.__version__ + _FORMAT).encode()).hexdigest()[:20]
+    try:
+        library = cache_dir() / f"{name}_{key}.so"
+    except OSError as e:
+        return _interpreted(fn, f"no private directory for compiled code ({e})")
+    failure = None
+    for attempt in range(2):  # a library that fails to load is rebuilt once
+        if attempt or not verified(library):
+            try:
+                if cc is None:
+                    raise FileNotFoundError("no C compiler found (set CC, or install gcc)")
+                build(command, source, name, library)
+            except (OSError, subprocess.CalledProcessError) as e:
+                detail = (getattr(e, "stderr", "") or str(e)).strip()[:200]
+                return _interpreted(fn, f"C compilation failed ({detail})")
+        try:
+            return ca.external(name, str(library))
+        except RuntimeError as e:
+            failure = e
+    text = " ".join(str(failure).split())[:200]
+    return _interpreted(fn, f"the compiled library {library} fails to load even when rebuilt "
+                            f"({text})")

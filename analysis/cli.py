@@ -25,7 +25,11 @@ Exit codes:
     4    an optimisation found no solution (no hover trim, no wingbeat, no maneuver)
     70   an internal error, i.e. a bug (EX_SOFTWARE of sysexits.h): any other exception. One
          line, "vifs: internal error: ...", names the exception; --debug prints the traceback.
-    130  interrupted
+    130  interrupted (Ctrl-C, SIGINT)
+    143  terminated (SIGTERM); 129 on SIGHUP: 128 + the signal's number, what a shell reports
+         for a process the signal killed. SIGTERM and SIGHUP are handled like Ctrl-C: the run
+         stops where it is and the same cleanup runs, so no temporary or half-written file is
+         left (outputs or the compiled-code cache).
 `main(argv)` returns the code instead of exiting, so tests and scripts can call it.
 """
 
@@ -35,11 +39,14 @@ import argparse
 import difflib
 import math
 import os
+import signal
 import sys
 import textwrap
+import threading
 import tomllib
 import traceback
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -1029,10 +1036,67 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"{PROG}: warning: {_one_line(message)}", file=sys.stderr)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised wherever the program is, as Ctrl-C raises KeyboardInterrupt:
+    the cleanup that an interrupt runs (atomic writers, the compile cache) runs for these too.
+    The default action of these signals ends the process on the spot, leaving its temporary
+    files behind."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+_signalled: list[int] = []  # the stopping signals that reached the running main(), in order
+
+
+def _stop(signum, frame):
+    _signalled.append(signum)
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    raise Terminated(signum)
+
+
+def _stopped(signum: int) -> tuple[str, int]:
+    """The line and the exit code of a run stopped by `signum`: 128 + its number, as a shell
+    reports a process that the signal killed (130 for Ctrl-C, 143 for SIGTERM)."""
+    if signum == signal.SIGINT:
+        return "interrupted", EXIT_INTERRUPTED
+    return f"terminated ({signal.Signals(signum).name})", 128 + signum
+
+
+@contextmanager
+def _signals_as_interrupts():
+    """While the command runs, SIGINT raises KeyboardInterrupt as usual and SIGTERM and SIGHUP
+    raise Terminated, each recorded (main thread only: Python runs handlers there). A signal
+    ignored when we start (nohup, a background job) stays ignored; the previous handlers are
+    restored after, so main() leaves a caller's process as it found it."""
+    _signalled.clear()
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for name, default in (("SIGINT", signal.default_int_handler), ("SIGTERM", signal.SIG_DFL),
+                              ("SIGHUP", signal.SIG_DFL)):
+            sig = getattr(signal, name, None)
+            if sig is not None and signal.getsignal(sig) == default:
+                previous[sig] = signal.signal(sig, _stop)
+    try:
+        yield _signalled
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def main(argv: list[str] | None = None) -> int:
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _signals_as_interrupts() as signalled:
         warnings.showwarning = _show_warning  # one line each, not the source line too
-        return _main(argv)
+        code = _main(argv)
+        if signalled and code != _stopped(signalled[0])[1]:
+            # The interrupt was caught below us and the run went on or failed: CasADi turns one
+            # during an IPOPT solve into a failed solve (NonIpopt_Exception_Thrown), which
+            # would read "no solution" (exit 4). The run was still asked to stop; say so.
+            line, code = _stopped(signalled[0])
+            print(f"{PROG}: {line}", file=sys.stderr)
+        return code
 
 
 def _error(message: str, code: int, debug: bool, label: str = "error") -> int:
@@ -1071,11 +1135,12 @@ def _main(argv: list[str] | None) -> int:
         return EXIT_WRITE
     except OSError as e:
         return _error(_one_line(e), EXIT_WRITE, debug())
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:  # Ctrl-C, and SIGTERM or SIGHUP as Terminated
         if debug():
             traceback.print_exc()
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        line, code = _stopped(getattr(e, "signum", signal.SIGINT))
+        print(f"{PROG}: {line}", file=sys.stderr)
+        return code
     except Exception as e:  # anything else is a bug, whatever its type (ValueError included)
         kind = type(e).__qualname__
         if type(e).__module__ not in ("builtins", "__main__"):

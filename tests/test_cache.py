@@ -1,4 +1,4 @@
-"""The compiled-code cache (vifs_sym/cache.py).
+"""The compiled-code cache (vifs_sym/cache.py) and the CLI's handling of SIGTERM.
 
 Checked: a library planted at the expected name is never loaded (a constructor that would write
 a marker file does not run) and the Function is rebuilt and right; a truncated or empty library
@@ -6,18 +6,21 @@ is rebuilt, never loaded (in a subprocess: loading a truncated library is a SIGB
 that verifies but fails to load is rebuilt once, then the virtual machine takes over; a cache
 directory writable by group or others, or below such a directory, is refused with one warning
 and a private fallback; under umask 000 the cache is still private; an empty VIFS_CACHE_DIR is
-unset.
+unset; SIGTERM (and SIGHUP) stop a command like Ctrl-C, killing a compile in progress and
+leaving no temporary file in the cache or beside the outputs.
 """
 
 from __future__ import annotations
 
 import os
 import shutil
+import signal
 import stat
 import subprocess
 import sys
 import tempfile
 import textwrap
+import time
 import warnings
 from pathlib import Path
 
@@ -25,6 +28,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from analysis import cli
+from analysis.io import atomic_open
 from vifs_sym import cache
 
 pytestmark = pytest.mark.skipif(cache.compiler() is None or os.name != "posix",
@@ -269,3 +274,103 @@ def test_an_empty_cache_variable_is_unset_not_the_current_directory(tmp_path, mo
     assert cache.configured_dir() == tmp_path / "xdg" / "vifs_sym"
     monkeypatch.setenv("XDG_CACHE_HOME", "relative")  # invalid for XDG: ignored
     assert cache.configured_dir() == tmp_path / "home" / ".cache" / "vifs_sym"
+
+
+# ----------------------------------------------------------------------------------------------
+# SIGTERM
+
+
+@pytest.mark.parametrize("name", ["SIGTERM", "SIGHUP"])
+def test_a_signal_mid_write_removes_the_temporary_file(tmp_path, name):
+    """Under the CLI's handlers a SIGTERM or SIGHUP raises Terminated where the program is, so
+    the atomic writer removes its temporary file (the signal's default action would leave it);
+    the handlers before main() are restored after."""
+    sig = getattr(signal, name)
+    before = signal.signal(sig, signal.SIG_DFL)  # as in a shell (a test runner may ignore it)
+    try:
+        with cli._signals_as_interrupts() as signalled:
+            with pytest.raises(cli.Terminated) as e:
+                with atomic_open(tmp_path / "out.json", "w") as f:
+                    f.write("{")
+                    os.kill(os.getpid(), sig)
+                    time.sleep(5)  # not reached: the handler raises first
+        assert e.value.signum == sig and signalled == [sig]
+        assert list(tmp_path.iterdir()) == []
+        assert signal.getsignal(sig) == signal.SIG_DFL
+    finally:
+        signal.signal(sig, before)
+
+
+def _slow_compiler(tmp_path: Path) -> tuple[Path, Path]:
+    """A CC that records its pid, leaves a temporary file where a compiler would ($TMPDIR)
+    and takes a minute: a compile that is surely running when the signal comes."""
+    pidfile = tmp_path / "cc.pid"
+    cc = tmp_path / "slowcc"
+    cc.write_text(textwrap.dedent(f"""\
+        #!/bin/sh
+        : > "$TMPDIR/ccTEMP.o"
+        echo $$ > "{pidfile}"
+        sleep 60
+        exec {cache.compiler()} "$@"
+        """))
+    cc.chmod(0o755)
+    return cc, pidfile
+
+
+def test_sigterm_during_a_compile_leaves_no_temporary_files(tmp_path):
+    """`vifs simulate --out` with an empty cache, stopped by SIGTERM while it compiles: exit
+    143 with one line, the compiler killed, no temporary directory in the cache and nothing in
+    the output directory."""
+    cc, pidfile = _slow_compiler(tmp_path)
+    cache_d, out = tmp_path / "cache", tmp_path / "out"
+    env = {**os.environ, cache.ENV: str(cache_d), "CC": str(cc), "MPLBACKEND": "Agg"}
+    proc = subprocess.Popen([sys.executable, "-m", "analysis.cli", "simulate", "--beats", "2",
+                             "--out", str(out)], cwd=REPO, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not pidfile.exists() or not pidfile.read_text().strip():
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the compile never started"
+            time.sleep(0.02)
+        assert [p.name for p in cache_d.iterdir() if p.name.endswith(".tmp")]  # compiling
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, stderr
+    assert stderr.strip().splitlines()[-1] == "vifs: terminated (SIGTERM)"
+    with pytest.raises(ProcessLookupError):  # the compiler (its whole group) was killed
+        os.kill(int(pidfile.read_text()), 0)
+    assert list(cache_d.iterdir()) == []
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+_KILLED_MID_WRITE = """
+import contextlib, os, signal, sys, time
+from analysis import cli, io
+real = io.atomic_open
+@contextlib.contextmanager
+def killed_mid_write(path, mode="wb"):
+    with real(path, mode) as f:
+        yield f
+        f.flush()  # the first output file is written to its temporary name, not renamed
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(30)  # not reached: the handler raises first
+io.atomic_open = killed_mid_write
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def test_sigterm_while_writing_outputs_leaves_no_temporary_files(tmp_path):
+    """The same run stopped while it writes its first output file (the signal sent from inside
+    the write, so it always lands there): exit 143, no `.NAME.PID.HEX.tmp` and no half file."""
+    out = tmp_path / "out"
+    env = {**os.environ, cache.ENV: str(tmp_path / "cache"), "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "-c", _KILLED_MID_WRITE, "simulate", "--beats", "2",
+                           "--out", str(out)], cwd=REPO, env=env, capture_output=True, text=True,
+                          timeout=180)
+    assert proc.returncode == 143, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == "vifs: terminated (SIGTERM)"
+    assert list(out.iterdir()) == []
+    assert not [p for p in (tmp_path / "cache").iterdir() if p.name.endswith(".tmp")]

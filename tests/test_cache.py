@@ -238,6 +238,39 @@ def test_a_cache_below_a_directory_others_can_write_is_refused(private, tmp_path
             assert "without the sticky bit" in why
 
 
+def test_the_fallback_is_not_taken_through_a_symlink(private, tmp_path):
+    """`vifs_sym-<uid>` in the shared temporary directory is a predictable name: a symlink put
+    there (to a directory of ours) is not followed; a directory of this process is used."""
+    private.mkdir(mode=0o700)
+    os.chmod(private, 0o777)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir(mode=0o700)
+    os.symlink(elsewhere, Path(tempfile.gettempdir(), f"vifs_sym-{os.geteuid()}"))
+    with pytest.warns(RuntimeWarning, match="writable by group or others"):
+        d = cache.cache_dir()
+    assert d.parent == Path(tempfile.gettempdir()).resolve() and d.name.startswith("vifs_sym-")
+    assert d != elsewhere and not d.is_symlink() and cache.problem(d) is None
+    assert _compiled(cache.compile_function(_cube()))
+    assert list(elsewhere.iterdir()) == []
+
+
+def test_build_directories_left_by_a_killed_process_are_removed(private):
+    """A build directory that only a killed process (SIGKILL) can leave is removed by the next
+    compile of that Function once it is an hour old; a recent one may be a compile running in
+    another process, and is left alone."""
+    cache.compile_function(_cube())
+    (lib,) = _libraries(private)
+    lib.unlink()
+    old, recent = private / ".vifs_test_cube-old.tmp", private / ".vifs_test_cube-new.tmp"
+    for d in (old, recent):
+        d.mkdir()
+        (d / "vifs_test_cube.c").write_text("/* half */")
+    hour_ago = time.time() - cache.STALE_BUILD_S - 60
+    os.utime(old, (hour_ago, hour_ago))
+    assert _compiled(cache.compile_function(_cube()))
+    assert not old.exists() and recent.exists()
+
+
 @pytest.mark.skipif(os.geteuid() != 0, reason="making a directory another user owns needs root")
 def test_a_cache_owned_by_another_user_is_refused(private):
     private.mkdir(mode=0o700)

@@ -13,11 +13,14 @@ this process's user compiled:
   writable by group or others without the sticky bit, or owned by another user: /tmp itself is
   fine). Compiled code then goes to a private fallback, `vifs_sym-<uid>` in the temporary
   directory (checked the same way), else a directory of this process removed at exit, else
-  nowhere (CasADi's virtual machine).
+  nowhere (CasADi's virtual machine). The fallback's predictable name is taken only as a real
+  directory, never through a symlink.
 - A library is compiled in a private temporary directory inside the cache (its source, the
   compiler's own temporary files and its output), made 0700, then its sha256 is written beside
   it (`NAME.so.sha256`, 0600, in `sha256sum` format), and both are renamed into place: a
-  half-written library never has the final name.
+  half-written library never has the final name. An interrupt (KeyboardInterrupt, or SIGTERM as
+  the CLI raises it) kills the compiler's process group and removes the directory; one that only
+  a killed process could leave is removed by a later compile once it is an hour old.
 - Before the library is loaded, the recorded digest is checked against the file (both regular
   files owned by the user, not writable by group or others): a truncated, replaced or planted
   library is never loaded (dlopen of a truncated one is a SIGBUS), it is rebuilt. A library that
@@ -133,7 +136,10 @@ def cache_dir() -> Path:
         if why is None:
             return Path(os.path.realpath(wanted))
     user_tmp = Path(tempfile.gettempdir()) / f"vifs_sym-{os.geteuid()}"
-    fallback = user_tmp if problem(user_tmp) is None else None
+    # a predictable name in a shared directory: a symlink there is someone else's choice of
+    # where our libraries go, so only a real directory is taken
+    fallback = (user_tmp if not user_tmp.is_symlink() and problem(user_tmp) is None
+                else None)
     if fallback is None:
         if _process_dir is None or problem(_process_dir) is not None:
             _process_dir = Path(tempfile.mkdtemp(prefix="vifs_sym-"))  # 0700, a new name
@@ -245,10 +251,26 @@ def _remove_tree(path: Path) -> None:
         time.sleep(0.02)
 
 
+# A build directory older than this is one a killed process (SIGKILL, a power cut) left: no
+# compile takes an hour, so removing it cannot disturb one still running.
+STALE_BUILD_S = 3600.0
+
+
+def _remove_stale_builds(directory: Path, name: str) -> None:
+    for old in directory.glob(f".{name}-*.tmp"):
+        try:
+            st = old.lstat()
+            if stat.S_ISDIR(st.st_mode) and time.time() - st.st_mtime > STALE_BUILD_S:
+                _remove_tree(old)
+        except OSError:
+            pass
+
+
 def build(command: list[str], source: str, name: str, library: Path) -> None:
     """Compile `source` into `library` and record its digest: compiled in a private temporary
     directory next to it, then the digest and the library renamed into place (the digest
     first: a library is never in place without its record)."""
+    _remove_stale_builds(library.parent, name)
     tmp = None
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", suffix=".tmp", dir=library.parent))

@@ -37,6 +37,7 @@ import atexit
 import hashlib
 import os
 import shutil
+import signal
 import stat
 import subprocess
 import tempfile
@@ -164,38 +165,35 @@ def _sidecar(library: Path) -> Path:
     return library.with_name(library.name + ".sha256")
 
 
-def _private_file_digest(path: Path) -> str | None:
-    """sha256 of a regular file owned by this user and not writable by group or others
-    (opened without following a symlink, checked on the open file); None otherwise."""
+def _read_private(path: Path, limit: int = -1) -> bytes | None:
+    """The content of `path` (at most `limit` bytes) if it is a regular file owned by this
+    user and not writable by group or others, checked on the open file (opened without
+    following a symlink, so what is checked is what is read); None otherwise."""
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+        fd = os.open(path, flags)
     except OSError:
         return None
     with os.fdopen(fd, "rb") as f:
-        st = os.fstat(f.fileno())
-        if (not stat.S_ISREG(st.st_mode) or st.st_uid != os.geteuid()
-                or st.st_mode & 0o022):
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_uid != os.geteuid() or st.st_mode & 0o022:
             return None
-        h = hashlib.sha256()
-        while chunk := f.read(1 << 20):
-            h.update(chunk)
-        return h.hexdigest()
+        return f.read(limit)
+
+
+def _private_file_digest(path: Path) -> str | None:
+    """sha256 of a private regular file of this user (_read_private); None otherwise."""
+    data = _read_private(path)  # a library is at most a few MB
+    return None if data is None else hashlib.sha256(data).hexdigest()
 
 
 def _recorded_digest(library: Path) -> str | None:
     """The digest recorded beside `library` when it was compiled; None if there is none, or the
     record is not a private file of this user in the expected form."""
-    side = _sidecar(library)
-    try:
-        fd = os.open(side, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
-    except OSError:
+    data = _read_private(_sidecar(library), limit=200)
+    if data is None:
         return None
-    with os.fdopen(fd, "rb") as f:
-        st = os.fstat(f.fileno())
-        if (not stat.S_ISREG(st.st_mode) or st.st_uid != os.geteuid()
-                or st.st_mode & 0o022):
-            return None
-        text = f.read(200).decode("ascii", "replace").split()
+    text = data.decode("ascii", "replace").split()
     if len(text) != 2 or text[1] != library.name or len(text[0]) != 64:
         return None
     return text[0].lower()
@@ -228,12 +226,12 @@ def _run_compiler(command: list[str], cwd: Path) -> None:
     env = {**os.environ, "TMPDIR": str(cwd), "TMP": str(cwd), "TEMP": str(cwd)}
     proc = subprocess.Popen(command, cwd=cwd, env=env, stdin=subprocess.DEVNULL,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            errors="replace", start_new_session=True)
     try:
         out, err = proc.communicate()
     except BaseException:
         try:
-            os.killpg(proc.pid, 9)
+            os.killpg(proc.pid, signal.SIGKILL)
         except OSError:
             pass
         proc.wait()

@@ -822,7 +822,8 @@ def build_parser() -> argparse.ArgumentParser:
                "1 a file could not be written, 2 bad input (one line naming the option or "
                "parameter, the value and what is expected), 3 simulation diverged, 4 no "
                "solution (trim, wingbeat, maneuver), 70 internal error: a bug (rerun with "
-               "--debug for the traceback), 130 interrupted.",
+               "--debug for the traceback), 130 interrupted, 143 terminated (SIGTERM; 129 "
+               "SIGHUP).",
     )
     from vifs_sym import __version__
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")

@@ -50,6 +50,7 @@ from vifs_sym.params import schema
 
 from . import forces as fz
 from .io import dumps_json, save_figure, save_npz, write_json
+from .units import quantity
 
 PROG = "vifs"
 DEFAULT_SPECIES = "blowfly_mfi"
@@ -339,7 +340,7 @@ def cmd_simulate(args) -> int:
                                    plots.trajectory_figure(result, ins.name), dpi=120))
         if sensors:
             written.append(save_figure(out / "sensors.png", plots.sensors_figure(
-                result, ins.name, sensors), dpi=120))
+                result, ins.name, sensors, model.environment), dpi=120))
         written.append(save_npz(
             out / "simulation.npz", t=result.t, x=result.x, y=result.y,
             state_names=np.array(result.state.names), output_names=np.array(result.output.names),
@@ -370,11 +371,11 @@ def format_trim(t) -> str:
               f"balance residual    {d['residual_max_accel']:.2e} m/s^2 or rad/s^2 "
               f"({d['residual_relative']:.1e} of g)",
               f"mean lift / weight  {d['mean_lift_N'] / d['weight_N']:.6f}",
-              f"power               aerodynamic {d['aero_power_W'] * 1e3:.3f} mW, actuator "
-              f"{d['actuator_power_W'] * 1e3:.3f} mW "
+              f"power               aerodynamic {quantity(d['aero_power_W'], 'W')}, actuator "
+              f"{quantity(d['actuator_power_W'], 'W')} "
               f"({d['actuator_power_per_body_mass_W_per_kg']:.1f} W/kg of body)",
-              f"peak actuator input {d['peak_actuator_torque_Nm'] * 1e6:.3f} uN m of "
-              f"{d['torque_limit_Nm'] * 1e6:g} ("
+              f"peak actuator input {quantity(d['peak_actuator_torque_Nm'], 'N m')} of "
+              f"{quantity(d['torque_limit_Nm'], 'N m')} ("
               + ("limit active" if d["torque_limit_active"] else "inside the limit") + ")"]
     return "\n".join(lines)
 
@@ -433,7 +434,9 @@ def cmd_stability(args) -> int:
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
     try:
-        rep = hover_stability(ins, n_phase=args.phases, steps_per_beat=args.steps_per_beat)
+        with _closing(_progress(args, "stability", unit="step")) as bar:
+            rep = hover_stability(ins, n_phase=args.phases, steps_per_beat=args.steps_per_beat,
+                                  progress=bar)
     except TrimError as e:
         print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
         return EXIT_INFEASIBLE
@@ -475,8 +478,9 @@ def cmd_terrain(args) -> int:
         how = ["a GUIDED body: constant speed, level attitude, first-order climb rate steered "
                "by the two-threshold rule (--guided)"]
     else:
-        r = run_terrain_flapping(ins, speed=args.speed, start_height=args.height,
-                                 progress=_progress(args, "flying"))
+        with _closing(_progress(args, "flying")) as bar:
+            r = run_terrain_flapping(ins, speed=args.speed, start_height=args.height,
+                                     progress=bar)
         m = r.meta
         how = ["the full flapping model with actuators, under an LQR on the one-wingbeat map "
                "(true state) tracking the speed and the climb rate the two-threshold rule "
@@ -512,7 +516,9 @@ def cmd_wingbeat(args) -> int:
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
     try:
-        rep = run_wingbeat_study(ins, args.objective, n_intervals=args.intervals)
+        with _closing(_progress(args, "wingbeat", unit="step")) as bar:
+            rep = run_wingbeat_study(ins, args.objective, n_intervals=args.intervals,
+                                     progress=bar)
     except OCPError as e:
         print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
         return EXIT_INFEASIBLE
@@ -538,7 +544,9 @@ def cmd_maneuver(args) -> int:
     if args.size is not None:  # degrees for a turn, millimetres for a hop or a climb
         size = math.radians(args.size) if args.kind == "yaw" else args.size * 1e-3
     try:
-        rep = run_maneuver_study(ins, args.kind, size=size, n_beats=args.beats)
+        with _closing(_progress(args, f"maneuver {args.kind}", unit="IPOPT it")) as bar:
+            rep = run_maneuver_study(ins, args.kind, size=size, n_beats=args.beats,
+                                     progress=bar)
     except (OCPError, TrimError) as e:  # ManeuverError is an OCPError
         print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
         return EXIT_INFEASIBLE
@@ -641,22 +649,49 @@ def _mismatch(text: str) -> dict[str, float]:
     return kv
 
 
-def _progress(args, what: str):
-    """A tqdm bar on stderr (shown only on a terminal), as a callback (done, total)."""
-    from tqdm import tqdm
+class _Bar:
+    """A tqdm bar on stderr as a progress callback, bar(done, total=None, note=None): total
+    None for work whose length is not known ahead (IPOPT iterations), note the stage now
+    running. close() when the work ends (also on an error), so no bar is left on the screen."""
 
-    bar = None
+    def __init__(self, what: str, unit: str):
+        self.what, self.unit, self.bar = what, unit, None
 
-    def update(done: int, total: int):
-        nonlocal bar
-        if bar is None:
-            bar = tqdm(total=total, desc=what, unit="beat", leave=False, file=sys.stderr,
-                       disable=None)
-        bar.n = done
-        bar.refresh()
-        if done >= total:
-            bar.close()
-    return update
+    def __call__(self, done: int, total: int | None = None, note: str | None = None):
+        from tqdm import tqdm
+
+        if self.bar is None:
+            self.bar = tqdm(total=total, desc=self.what, unit=self.unit, leave=False,
+                            file=sys.stderr, dynamic_ncols=True)
+        if total != self.bar.total:
+            self.bar.total = total
+        self.bar.n = done
+        if note is not None:
+            self.bar.set_postfix_str(note, refresh=False)
+        self.bar.refresh()
+        if total is not None and done >= total:
+            self.close()
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _progress(args, what: str, unit: str = "beat") -> _Bar | None:
+    """The progress callback of a long command: a bar on stderr when stderr is a terminal and
+    the output is text; under --json, or not on a terminal, only with --progress. None when
+    no bar is shown, so the library skips the reporting (for IPOPT, its iteration callback)."""
+    if not (getattr(args, "progress", False) or (not args.json and sys.stderr.isatty())):
+        return None
+    return _Bar(what, unit)
+
+
+def _closing(bar):
+    """A context that closes the bar (or nothing) at the end of the work, error or not."""
+    import contextlib
+
+    return contextlib.closing(bar) if bar is not None else contextlib.nullcontext()
 
 
 def cmd_fly(args) -> int:
@@ -690,9 +725,11 @@ def cmd_fly(args) -> int:
     if sc.controller == "lqr":  # the LQR and its filter compile into the loop, end to end
         from .compiled_loop import CompiledLoop
 
-        r = CompiledLoop(loop).fly(progress=_progress(args, "flying"))
+        with _closing(_progress(args, "flying")) as bar:
+            r = CompiledLoop(loop).fly(progress=bar)
     else:  # the QP is solved from Python between the compiled wingbeats
-        r = loop.fly(progress=_progress(args, "flying"))
+        with _closing(_progress(args, "flying")) as bar:
+            r = loop.fly(progress=bar)
     record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set)}
     text = format_flight(r)
     if out is not None:
@@ -806,6 +843,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "named in the keys (_N, _N_m, _W, _m, _s, _deg, _Hz)")
     g.add_argument("--debug", action="store_true",
                    help="on an error, print the full traceback on stderr (for a bug report)")
+    g.add_argument("--progress", action="store_true",
+                   help="progress bars on stderr for long work even under --json or when "
+                        "stderr is not a terminal (by default: on a terminal, text output)")
 
     parser = _Parser(
         prog=PROG,

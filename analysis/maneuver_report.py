@@ -51,24 +51,34 @@ class ManeuverReport:
 
 def run_maneuver_study(insect: vs.Insect | str, kind: str, size: float | None = None,
                        n_beats: int | None = None, n_guess: int | None = None,
-                       orbit: bool = True, steps_per_beat: int = 40,
+                       orbit: bool = True, steps_per_beat: int = 40, progress=None,
                        **problem_options) -> ManeuverReport:
     """kind: yaw | hop | climb (ocp.maneuver.Maneuver.standard; size in rad or m overrides the
     default 90 deg or three wing lengths). n_beats None: minimum time. problem_options go to
     ocp.maneuver.ManeuverProblem (n_phase, torque_phases, max_tilt, max_turn_per_beat, ...).
-    Raises ocp.trim.TrimError (no hover) or ocp.maneuver.ManeuverError (no maneuver)."""
+    progress: called as progress(IPOPT iterations so far, None, what runs now), after every
+    IPOPT iteration and at each stage. Raises ocp.trim.TrimError (no hover) or
+    ocp.maneuver.ManeuverError (no maneuver)."""
     from ocp.trim import hover_trim, periodic_orbit
 
+    def stage(note: str, problem=None):
+        if progress is not None:
+            progress(0 if problem is None else problem.iterations_run, None, note)
+
     ins = vs.Insect.preset(insect) if isinstance(insect, str) else insect
+    stage("hover trim")
     tr = hover_trim(ins)
-    problem = ManeuverProblem(ins, tr.u, tr.x, **problem_options)
+    problem = ManeuverProblem(ins, tr.u, tr.x, progress=progress, **problem_options)
     man = Maneuver.standard(kind, ins, size)
     if n_beats is None:
         res = minimum_time(problem, man, n_guess=n_guess or N_GUESS[kind])
     else:
         res = problem.solve(man, n_beats)
+        stage("verification", problem)
         verify(problem, res)
+    stage("periodic hover orbit of the full model", problem)
     orb = periodic_orbit(ins, tr, steps_per_beat=steps_per_beat) if orbit else None
+    stage("open-loop playback on the full model", problem)
     pb = playback(problem, res, x0=None if orb is None else orb.x0,
                   u_hover_full=None if orb is None else orb.u, steps_per_beat=steps_per_beat)
     opts = {"n_phase": problem.n_phase, "torque_phases": problem.torque_phases,
@@ -131,11 +141,20 @@ def format_maneuver(report: ManeuverReport) -> str:
                      "rad per wingbeat")
     start = "the periodic hover orbit" if report.orbit else "the averaged hover state"
     lines.append(f"  full flapping model, open loop from {start} "
-                 f"({pb.steps_per_beat} RK4 steps per wingbeat):")
-    lines.append(f"    end of the maneuver  {_deviation_text(pb.final_deviation)}")
+                 f"({pb.steps_per_beat} RK4 steps per wingbeat); its deviation from the "
+                 "averaged prediction:")
+    lines.append(f"    at the end           {_deviation_text(pb.final_deviation)}")
     lines.append(f"    last wingbeat mean   {_deviation_text(pb.final_beat_mean_deviation)}")
-    lines.append(f"    peak input           {pb.peak_torque_ratio * lim:.3g} uN m (limit "
-                 f"{lim:.3g})")
+    over = pb.peak_torque_ratio_per_beat > 1.0
+    if over.any():
+        lines.append(f"    peak input           {pb.peak_torque_ratio * lim:.3g} uN m: OVER the "
+                     f"{lim:.3g} uN m limit by {(pb.peak_torque_ratio - 1) * 100:.2g} % in "
+                     f"{int(over.sum())} of {over.size} wingbeats (the full model needs more "
+                     "input for these wing motions than the averaged one; a real thorax would "
+                     "saturate there)")
+    else:
+        lines.append(f"    peak input           {pb.peak_torque_ratio * lim:.3g} uN m (limit "
+                     f"{lim:.3g} uN m): inside")
     lines.append("  (hover is open-loop unstable; the averaged model's lateral modes are the "
                  "poor ones: docs/stability.md)")
     return "\n".join(lines)

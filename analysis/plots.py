@@ -60,21 +60,51 @@ def wingbeat_figure(result, species: str, n_beats: int = 2) -> Figure:
     return fig
 
 
+def _rotation(roll, pitch, yaw) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), body to inertial, for arrays of angles: (n, 3, 3)."""
+    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
+                              np.cos(yaw), np.sin(yaw))
+    return np.stack([
+        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+        np.stack([-sp, cp * sr, cp * cr], -1)], -2)
+
+
+def inertial_velocity(result) -> np.ndarray:
+    """(n, 3) velocity in the inertial frame (m/s) from the body-frame velocity of a run."""
+    R = _rotation(result.s("roll"), result.s("pitch"), result.s("yaw"))
+    vb = np.stack([result.s(n) for n in ("vx", "vy", "vz")], -1)
+    return np.einsum("nij,nj->ni", R, vb)
+
+
+XYZ_COLORS = (("x", "tab:red"), ("y", "tab:green"), ("z", "tab:blue"))
+
+
 def trajectory_figure(result, species: str) -> Figure:
-    """Position (mm) and attitude (deg) of the body over the whole run."""
+    """The body over the whole run: horizontal position and the change of height (mm), each
+    on its own scale (the height, ~100 mm, would flatten a drift of a few mm), the inertial
+    velocity (mm/s) and the attitude (deg)."""
     t_ms = result.t * 1e3
-    fig = _figure(5.5)
-    ax_p, ax_a = fig.subplots(2, 1, sharex=True)
-    for name, color in (("x", "tab:red"), ("y", "tab:green"), ("z", "tab:blue")):
-        ax_p.plot(t_ms, result.s(name) * 1e3, color=color, label=name)
+    fig = _figure(8.5)
+    ax_p, ax_z, ax_v, ax_a = fig.subplots(4, 1, sharex=True)
+    for name, color in XYZ_COLORS[:2]:
+        ax_p.plot(t_ms, (result.s(name) - result.s(name)[0]) * 1e3, color=color,
+                  label=f"{name} - {result.s(name)[0] * 1e3:.3g} mm")
+    z = result.s("z")
+    ax_z.plot(t_ms, (z - z[0]) * 1e3, color="tab:blue", label=f"z - {z[0] * 1e3:.4g} mm")
+    v = inertial_velocity(result)
+    for k, (name, color) in enumerate(XYZ_COLORS):
+        ax_v.plot(t_ms, v[:, k] * 1e3, color=color, label=f"v{name}")
     for name, color in (("roll", "tab:red"), ("pitch", "tab:green"), ("yaw", "tab:blue")):
         ax_a.plot(t_ms, np.degrees(result.s(name)), color=color, label=name)
-    ax_p.set_ylabel("position (mm)\ninertial, z up")
+    ax_p.set_ylabel("horizontal\nposition (mm)\nfrom the start")
+    ax_z.set_ylabel("height change\n(mm), z up")
+    ax_v.set_ylabel("velocity (mm/s)\ninertial")
     ax_a.set_ylabel("attitude (deg)\n+pitch = nose down")
     ax_a.set_xlabel("time (ms)")
-    for ax in (ax_p, ax_a):
+    for ax in (ax_p, ax_z, ax_v, ax_a):
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize="small")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     fig.suptitle(f"{species}: open-loop flight from rest, wing kinematics held fixed")
     return fig
 
@@ -149,22 +179,115 @@ def bode_figure(title: str, bode, pairs: list[tuple[int, int]] | None = None) ->
     return fig
 
 
-def sensors_figure(result, species: str, sensors) -> Figure:
-    """Every sensor's outputs over the run, one panel per sensor, with the body quantity each
-    one estimates where there is one (dashed)."""
+def beat_mean(t: np.ndarray, x: np.ndarray, period: float) -> np.ndarray:
+    """The mean of x over the wingbeat before each time (trapezoids on the samples; NaN for
+    the first wingbeat, which has no full wingbeat before it): what a beat-averaging sensor
+    such as the halteres' demodulation can at best report."""
+    c = np.concatenate([[0.0], np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t))])
+    out = np.full(x.shape, np.nan)
+    ok = t >= t[0] + period * (1 - 1e-9)
+    back = np.interp(t[ok] - period, t, c)
+    out[ok] = (c[ok] - back) / period
+    return out
+
+
+TRUTH = {"lw": 3.0, "alpha": 0.35}  # the truth: a wide pale line under the reading
+
+
+def _ocelli_panel(ax, result, s, environment):
+    from vifs_sym.sensors.ocelli import ocelli_gain
+
+    sky = None if environment is None else environment.sky
+    k = ocelli_gain(s, sky, result.x[0, :3])  # reading per rad of roll (or pitch) at upright
+    t_y, t_x = result.t[:-1] * 1e3, result.t * 1e3
+    for out, state, color in (("y1", "roll", "tab:red"), ("y2", "pitch", "tab:green")):
+        ax.plot(t_y, np.degrees(result.o(f"{s.name}_{out}") / k), color=color, lw=1.3,
+                label=f"{out} / k_o ({state} estimate)")
+        ax.plot(t_x, np.degrees(result.s(state)), color=color, **TRUTH, label=f"true {state}")
+    ax.set_ylabel("ocelli (deg)")
+    ax.set_title(f"ocelli: y1, y2 over their small-angle gain k_o = {k:.3g} per rad "
+                 "(+pitch = nose down)", fontsize="small", loc="left")
+
+
+def _compass_panel(ax, result, s, environment):
+    from vifs_sym.sensors.compass import compass_gain
+
+    k = compass_gain(s, None if environment is None else environment.magnetic)
+    heading = np.degrees(np.arcsin(np.clip(result.o(s.name) / k, -1.0, 1.0)))
+    yaw = np.degrees(result.s("yaw"))
+    ax.plot(result.t[:-1] * 1e3, heading, color="tab:blue", lw=1.3,
+            label="arcsin(y_c / k_c) (heading estimate)")
+    ax.plot(result.t * 1e3, yaw, color="tab:blue", **TRUTH, label="true yaw")
+    lo, hi = min(heading.min(), yaw.min()), max(heading.max(), yaw.max())
+    if hi - lo < 2.0:  # a straight flight: show it on a scale of heading errors that matter
+        mid = 0.5 * (hi + lo)
+        ax.set_ylim(mid - 1.0, mid + 1.0)
+    ax.set_ylabel("compass (deg)")
+    ax.set_title(f"magnetic compass: y_c = k_c sin(heading), k_c = {k:.3g}; axis at least "
+                 "+-1 deg", fontsize="small", loc="left")
+
+
+def _halteres_panel(ax, result, s):
+    """Beat-averaged readings against the beat-averaged truth, the pitch-rate bias calibrated
+    out as the controller does (docs/design-notes.md): the halteres demodulate over one
+    wingbeat, so the instantaneous rate, which ripples within a beat, is not what they see."""
+    S, period = result.steps_per_beat, 1.0 / result.frequency
+    t_y = result.t[:-1]
+    n_beats = t_y.size // S
+    calib = slice(S, 2 * S) if n_beats >= 2 else slice(0, t_y.size)
+    for name, state, color in (("haltere_wx", "wx", "tab:red"), ("haltere_wy", "wy", "tab:green"),
+                               ("haltere_wz", "wz", "tab:blue")):
+        truth = beat_mean(result.t, result.s(state), period)
+        reading = result.o(name)
+        # the reading's offset from the truth over wingbeat 2 (the filter has settled, the body
+        # is still near hover): the hover calibration of rate_bias
+        bias = float(np.nanmean(reading[calib] - truth[:-1][calib])) if n_beats >= 2 else 0.0
+        shown = np.where(t_y >= t_y[0] + period * (1 - 1e-9), reading - bias, np.nan)
+        ax.plot(t_y * 1e3, shown, color=color, lw=1.3, label=f"{name} - ({bias:+.2f}) (bias)")
+        ax.plot(result.t * 1e3, truth, color=color, **TRUTH,
+                label=f"true {state}, mean over the last wingbeat")
+    ax.set_ylabel("halteres (rad/s)")
+    ax.set_title("halteres: rates against the true rates averaged over one wingbeat, bias "
+                 "calibrated over wingbeat 2\n(the first wingbeat, the filters' start, not "
+                 "drawn); body frame", fontsize="small", loc="left")
+
+
+def sensors_figure(result, species: str, sensors, environment=None) -> Figure:
+    """Every sensor's outputs over the run, one panel per sensor, against the body quantity
+    each estimates in the same units (a wide pale line): ocelli as roll and pitch through
+    their gain, the compass as a heading, the halteres beat-averaged against the beat-averaged
+    true rates with their bias calibrated out; other sensors as they read. environment: the model's
+    (its sky and magnetic field set the gains; default the standard ones)."""
     t_ms = result.t[:-1] * 1e3
-    fig = _figure(2.4 * len(sensors) + 0.6, 8.0)
+    fig = _figure(2.6 * len(sensors) + 0.6, 9.0)
     axes = np.atleast_1d(fig.subplots(len(sensors), 1, sharex=True))
     for ax, s in zip(axes, sensors, strict=True):
-        truth = s.estimated_states()
-        for n in s.primary_outputs():
-            line, = ax.plot(t_ms, result.o(n), lw=1.2, label=n)
-            if n in truth:  # the body state it estimates, dashed in the same colour
-                ax.plot(result.t * 1e3, result.s(truth[n]), ls="--", lw=0.9,
-                        color=line.get_color(), label=f"true {truth[n]}")
-        ax.set_ylabel(s.name)
+        kind = type(s).__name__
+        if kind == "Ocelli":
+            _ocelli_panel(ax, result, s, environment)
+        elif kind == "Compass":
+            _compass_panel(ax, result, s, environment)
+        elif kind == "HalteresSensor":
+            _halteres_panel(ax, result, s)
+        elif kind == "OpticFlow":
+            labels = {f"{s.name}": "EMD sum y_f (Eq. 27)",
+                      f"{s.name}_leaky": "leaky-integrated y_f"}
+            for n in s.primary_outputs():
+                ax.plot(t_ms, result.o(n), lw=1.2, label=labels.get(n, n))
+            ax.set_ylabel("optic flow\n(luminance^2)")
+            ax.set_title("optic flow (ventral Reichardt array): not a velocity sensor; "
+                         "answers texture motion", fontsize="small", loc="left")
+        else:
+            truth = s.estimated_states()
+            for n in s.primary_outputs():
+                line, = ax.plot(t_ms, result.o(n), lw=1.2, label=n)
+                if n in truth:
+                    ax.plot(result.t * 1e3, result.s(truth[n]), **TRUTH,
+                            color=line.get_color(), label=f"true {truth[n]}")
+            ax.set_ylabel(s.name)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
     axes[-1].set_xlabel("time (ms)")
-    fig.suptitle(f"{species}: sensor outputs in open-loop flight")
+    fig.suptitle(f"{species}: sensor outputs in open-loop flight (thin) against the truth "
+                 "(wide, pale)")
     return fig

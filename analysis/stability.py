@@ -173,16 +173,27 @@ class StabilityReport:
         }
 
 
-def hover_stability(insect: vs.Insect, n_phase: int = 48, steps_per_beat: int = 40
-                    ) -> StabilityReport:
+def hover_stability(insect: vs.Insect, n_phase: int = 48, steps_per_beat: int = 40,
+                    progress=None) -> StabilityReport:
+    """Trim, linearisation, periodic orbit, Floquet multipliers and modes. progress: called
+    as progress(steps done, 4, the step now running) before each step and at the end."""
     from ocp.linearize import linearize
     from ocp.trim import hover_trim, periodic_orbit
 
+    def step(k: int, note: str):
+        if progress is not None:
+            progress(k, 4, note)
+
+    step(0, "hover trim")
     trim = hover_trim(insect, n_phase=n_phase)
+    step(1, "linearisation")
     lin = linearize(insect, trim, n_phase=n_phase)
+    step(2, "periodic orbit of the full model")
     orbit = periodic_orbit(insect, trim, steps_per_beat=steps_per_beat)
+    step(3, "Floquet multipliers")
     rep = StabilityReport(insect=insect, trim=trim, orbit=orbit, linearization=lin,
                           subsystem_modes={}, floquet=floquet(insect, orbit, lin))
+    step(4, "done")
     for name, A in rep.subsystem_A().items():
         rep.subsystem_modes[name] = modes(A, rep.subsystem_states()[name], insect)
     return rep

@@ -34,12 +34,13 @@ from ocp.wingbeat_verify import Verification, measure_kinematics, verify_free, v
 from vifs_sym.kinematics import kinematics_layout
 
 from .plots import _figure
+from .units import prefixed, quantity
 
 FREE, KIN, TRIM = "tab:blue", "tab:orange", "0.45"
 OBJECTIVE_TEXT = {
     "positive_power": "mean positive actuator power",
     "aero_power": "mean aerodynamic power",
-    "input_energy": "mean (u/u_max)^2 of the actuator inputs",
+    "input_energy": "input energy (the sum over the 4 actuator inputs of mean (u/u_max)^2)",
 }
 
 
@@ -163,14 +164,27 @@ def run_wingbeat_study(insect: vs.Insect, objective: str = "positive_power",
                        n_intervals: int = 40, with_trim: bool = True, degree: int = 3,
                        scheme: str = "radau", symmetric: bool = False, shapes: bool = False,
                        refine: bool = True, n_beats: int = 3, steps_per_interval: int = 4,
-                       measure_warm: bool = True) -> WingbeatReport:
+                       measure_warm: bool = True, progress=None) -> WingbeatReport:
     """The optimal free hovering wingbeat and the best kinematics-family trim, both verified
     by simulation; with_trim, the hover trim measured beside them (skipped, not fatal, when
     the vehicle has no trim); with refine, the free optimum again at 2 n_intervals; with
     measure_warm, a warm-started re-solve of the free problem for a 1 % heavier vehicle (for
-    its timing)."""
+    its timing). progress: called as progress(steps done, steps, the step now running)."""
     check_objective(objective)
+    steps = ["hover trim"] * with_trim + ["free optimum"] + ["warm re-solve"] * measure_warm + [
+        "verification", "kinematics family", "its verification"] + [
+        "hover trim measured"] * with_trim + ["refinement"] * refine
+    done = iter(range(len(steps) + 1))
+
+    def step():
+        k = next(done)
+        if progress is not None:
+            progress(k, len(steps), steps[k] if k < len(steps) else "done")
+
+    if with_trim:
+        step()
     reference = _hover_trim_reference(insect) if with_trim else None
+    step()
     timings = {}
     t0 = time.perf_counter()
     prob = WingbeatProblem(insect, objective, n_intervals, degree, scheme, symmetric)
@@ -179,6 +193,7 @@ def run_wingbeat_study(insect: vs.Insect, objective: str = "positive_power",
     timings["free_cold_solve_s"] = free.stats["wall_s"]
     timings["free_cold_iterations"] = free.stats["iterations"]
     if measure_warm:
+        step()
         t1 = time.perf_counter()
         heavier = insect.replace("body.mass_mg", insect.body.mass * 1e6 * 1.01)
         hp = WingbeatProblem(heavier, objective, n_intervals, degree, scheme, symmetric)
@@ -187,16 +202,21 @@ def run_wingbeat_study(insect: vs.Insect, objective: str = "positive_power",
         timings["free_warm_solve_s"] = warm.stats["wall_s"]
         timings["free_warm_iterations"] = warm.stats["iterations"]
         timings["free_warm_request"] = "the same vehicle 1 % heavier, from the optimum"
+    step()
     t1 = time.perf_counter()
     verify_free(free, n_beats, steps_per_interval)
     timings["free_verification_s"] = time.perf_counter() - t1
+    step()
     t1 = time.perf_counter()
     kin = KinematicProblem(insect, objective, shapes=shapes).solve()
     timings["kinematic_s"] = time.perf_counter() - t1
     timings["kinematic_iterations"] = kin.stats["iterations"]
     S = n_intervals * steps_per_interval
+    step()
     verify_kinematic(kin, steps_per_beat=S, n_beats=n_beats)
     ref = None
+    if with_trim:
+        step()
     if reference is not None:
         name, u_ref, x_ref = reference
         presc, rep = measure_kinematics(insect, u_ref, x_ref, S, True, n_beats)
@@ -204,10 +224,12 @@ def run_wingbeat_study(insect: vs.Insect, objective: str = "positive_power",
                "prescribed": presc, "replay": rep}
     refinement = None
     if refine:
+        step()
         t1 = time.perf_counter()
         refinement, _ = refinement_study(free, min(n_beats, 2), steps_per_interval)
         timings["refinement_s"] = time.perf_counter() - t1
     timings["total_s"] = time.perf_counter() - t0
+    step()
     return WingbeatReport(insect=insect.name, objective=objective, weight=insect.weight,
                           mass=insect.body.mass, torque_limit=insect.actuator.torque_limit,
                           free=free, kinematic=kin, refinement=refinement, timings=timings,
@@ -217,7 +239,10 @@ def run_wingbeat_study(insect: vs.Insect, objective: str = "positive_power",
 def _measure_text(objective: str, v: Verification) -> str:
     if objective == "input_energy":
         return f"{v.input_energy:.4g}"
-    return f"{v.measure(objective) * 1e3:.4g} mW"
+    return quantity(v.measure(objective), "W")
+
+
+N_INPUTS = 4  # actuator inputs: stroke and rotation of each wing (Verification.input_energy)
 
 
 def _active_text(sol: WingbeatSolution) -> str:
@@ -260,10 +285,16 @@ def format_wingbeat(report: WingbeatReport) -> str:
     def row(label, fn):
         lines.append(f"  {label:36s}" + "".join(f"{fn(v):>20s}" for _, v in cols))
 
-    row("mean positive actuator power (mW)", lambda v: f"{v.positive_power * 1e3:.4g}")
-    row("mean net actuator power (mW)", lambda v: f"{v.actuator_power * 1e3:.4g}")
-    row("mean aerodynamic power (mW)", lambda v: f"{v.aero_power * 1e3:.4g}")
-    row("mean (u/u_max)^2", lambda v: f"{v.input_energy:.4g}")
+    def power_row(label, get):  # one prefix per row, chosen from its values (mW, uW, ...)
+        unit, k = prefixed([get(v) for _, v in cols], "W")
+        row(f"{label} ({unit})", lambda v: f"{get(v) * k:.4g}")
+
+    power_row("mean positive actuator power", lambda v: v.positive_power)
+    power_row("mean net actuator power", lambda v: v.actuator_power)
+    power_row("mean aerodynamic power", lambda v: v.aero_power)
+    # per input, so that it compares with the peak below (the objective sums the 4 inputs)
+    row("rms |u| / limit (each of 4 inputs)",
+        lambda v: f"{math.sqrt(v.input_energy / N_INPUTS):.4f}")
     row("peak |u| / limit", lambda v: f"{v.peak_torque / v.torque_limit:.4f}")
     row("mean vertical force / weight - 1", lambda v: f"{v.lift_error:+.2e}")
     row("max |other mean force, torque| (*)",
@@ -276,11 +307,11 @@ def format_wingbeat(report: WingbeatReport) -> str:
     nlp = fr.nlp
     lines += [
         f"  the NLP's own values for the free motion: positive power "
-        f"{nlp['positive_power'] * 1e3:.4g} mW, aerodynamic {nlp['aero_power'] * 1e3:.4g} mW, "
-        f"cost {fr.cost:.6g} (x P_ref = {fr.power_scale * 1e3:.3g} mW; smoothing eps "
-        f"{fr.eps * 1e6:.3g} uW)",
+        f"{quantity(nlp['positive_power'], 'W')}, aerodynamic "
+        f"{quantity(nlp['aero_power'], 'W')}, cost {fr.cost:.6g} (x P_ref = "
+        f"{quantity(fr.power_scale, 'W', 3)}; smoothing eps {quantity(fr.eps, 'W', 3)})",
         f"  kinematic optimum in the prescribed model: positive power "
-        f"{kn.verification.positive_power * 1e3:.4g} mW, peak |u| "
+        f"{quantity(kn.verification.positive_power, 'W')}, peak |u| "
         f"{kn.verification.peak_torque / kn.torque_limit:.4f} of the limit; body pitch "
         f"{math.degrees(kn.pitch):+.2g} deg from the hover attitude",
         "",

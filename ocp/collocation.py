@@ -97,6 +97,44 @@ def _pair(lo, hi, shape) -> tuple[np.ndarray, np.ndarray]:
     return tuple(np.array(np.broadcast_to(np.asarray(v, float), shape)) for v in (lo, hi))
 
 
+class _IterationCallback(ca.Callback):
+    """IPOPT's per-iteration hook (nlpsol's iteration_callback) for progress reports: calls
+    `hook()` once an iteration. An exception in the hook (Ctrl-C while IPOPT runs lands there,
+    in the only Python code that runs) must not be swallowed by IPOPT as a user stop: it is
+    kept, the solve is stopped, and Collocation.solve raises it again."""
+
+    def __init__(self, name: str, nw: int, ng: int, np_: int):
+        ca.Callback.__init__(self)
+        self.sizes = {"x": nw, "lam_x": nw, "g": ng, "lam_g": ng, "lam_p": np_, "f": 1}
+        self.hook = None
+        self.error: BaseException | None = None
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "stop"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        return ca.Sparsity.dense(self.sizes[n]) if n in self.sizes else ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        if self.hook is not None and self.error is None:
+            try:
+                self.hook()
+            except BaseException as e:  # re-raised by Collocation.solve
+                self.error = e
+        return [1 if self.error is not None else 0]
+
+
 class Collocation:
     def __init__(self, f: ca.Function, n_intervals: int, degree: int = 3,
                  scheme: str = "radau", horizon: float | None = None,
@@ -152,6 +190,7 @@ class Collocation:
         self.p_point = np.zeros((n_intervals, degree, n_point_params))
         self._nlp = None  # made on the first solve after a change of structure
         self._solvers: dict[tuple, ca.Function] = {}
+        self._iteration_cb = None  # made with the NLP, for solves that report progress
         self.solver_builds = 0
         self.transcriptions = 0
 
@@ -357,6 +396,7 @@ class Collocation:
         self._g = ca.Function("g", [w, p_all], [gg])
         self._nw = int(w.numel())
         self._solvers = {}
+        self._iteration_cb = None
         self.transcriptions += 1
 
     def _variable_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -389,14 +429,20 @@ class Collocation:
             lbg[sl], ubg[sl] = lo, hi
         return lbg, ubg
 
-    def _solver(self, options: dict) -> tuple[ca.Function, bool]:
-        """The IPOPT solver of this NLP for an option set, built the first time it is asked
-        for; (solver, built now)."""
-        key = tuple(sorted((k, repr(v)) for k, v in options.items()))
+    def _solver(self, options: dict, report: bool = False) -> tuple[ca.Function, bool]:
+        """The IPOPT solver of this NLP for an option set (report: with the per-iteration
+        callback), built the first time it is asked for; (solver, built now)."""
+        key = (tuple(sorted((k, repr(v)) for k, v in options.items())), report)
         if key in self._solvers:
             return self._solvers[key], False
-        solver = ca.nlpsol(f"collocation_{len(self._solvers)}", "ipopt", self._nlp,
-                           {"ipopt": options, "print_time": False})
+        opts = {"ipopt": options, "print_time": False}
+        if report:
+            if self._iteration_cb is None:
+                self._iteration_cb = _IterationCallback(
+                    f"iterations_{self.transcriptions}", self._nw, self._ng,
+                    int(self._nlp["p"].numel()))
+            opts["iteration_callback"] = self._iteration_cb
+        solver = ca.nlpsol(f"collocation_{len(self._solvers)}", "ipopt", self._nlp, opts)
         self._solvers[key] = solver
         self.solver_builds += 1
         return solver, True
@@ -424,11 +470,13 @@ class Collocation:
         return np.concatenate(parts)
 
     def solve(self, guess=None, warm: CollocationResult | None = None,
-              ipopt_options: dict | None = None, raise_on_failure: bool = True
-              ) -> CollocationResult:
+              ipopt_options: dict | None = None, raise_on_failure: bool = True,
+              on_iteration=None) -> CollocationResult:
         """Solve from a primal guess (initial_guess()), or warm-started from an earlier result of
         a problem of the same structure (its primal and dual values), with the current
-        parameters, bounds and ipopt_options (over IPOPT_DEFAULTS)."""
+        parameters, bounds and ipopt_options (over IPOPT_DEFAULTS). on_iteration: called with
+        no argument after every IPOPT iteration (progress reports); without it the solver has
+        no callback at all."""
         t_build = time.perf_counter()
         if self._nlp is None:
             self._transcribe()
@@ -446,9 +494,20 @@ class Collocation:
             options.update(WARM_START)
         else:
             args["x0"] = self.initial_guess() if guess is None else guess
-        solver, built = self._solver(options)
+        solver, built = self._solver(options, report=on_iteration is not None)
         t0 = time.perf_counter()
-        sol = solver(**args)
+        if on_iteration is not None:
+            cb = self._iteration_cb
+            cb.hook, cb.error = on_iteration, None
+            try:
+                sol = solver(**args)
+            finally:
+                cb.hook = None
+            if cb.error is not None:
+                error, cb.error = cb.error, None
+                raise error
+        else:
+            sol = solver(**args)
         wall = time.perf_counter() - t0
         st = solver.stats()
         stats = {"return_status": st["return_status"], "iterations": st["iter_count"],

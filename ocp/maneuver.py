@@ -238,11 +238,14 @@ class ManeuverProblem:
                  max_turn_per_beat: float = 0.2, max_rotation_timing: float = math.radians(20),
                  n_reference: int = 128, max_corrections: int = 8, correction_tol: float = 3e-3,
                  max_iter: int = 500, first_try_iter: int = 150,
-                 rebuild_each_round: bool = False, log=None):
+                 rebuild_each_round: bool = False, log=None, progress=None):
         """u_hover (12 kinematic parameters), x_hover (12 body states): the hover trim
         (ocp.trim.hover_trim). log: called with one line of text after every NLP (progress of
-        long searches). rebuild_each_round: a new NLP and IPOPT solver for every correction
-        round (the former behaviour, for benchmarks)."""
+        long searches). progress: called as progress(iterations, None, note) after every IPOPT
+        iteration, with the iterations of all NLPs so far (the total is not known ahead) and
+        which NLP and correction round runs (a progress bar's callback). rebuild_each_round:
+        a new NLP and IPOPT solver for every correction round (the former behaviour, for
+        benchmarks)."""
         self.insect = insect
         self.u_hover = np.asarray(u_hover, float).ravel()
         self.x_hover = np.asarray(x_hover, float).ravel()
@@ -254,6 +257,7 @@ class ManeuverProblem:
         self.n_reference, self.max_corrections = n_reference, max_corrections
         self.correction_tol, self.rebuild_each_round, self.log = (
             correction_tol, rebuild_each_round, log)
+        self.progress, self.iterations_run = progress, 0
         self.frequency = f = insect.kinematics.frequency
         self.max_rate = max_turn_per_beat * f
         self.limit = insect.actuator.torque_limit
@@ -544,11 +548,14 @@ class ManeuverProblem:
         while True:
             oc = self.transcription(n, problem)
             self._set_data(oc, man, n, problem, bias, sample_bound, horizon_bounds)
+            hook = self._iteration_hook(f"{problem}, {n} wingbeats"
+                                        + (f", correction {rounds}" if rounds else ""))
             try:
                 if r is None:
-                    r = oc.solve(oc.initial_guess(x=xs, u=z, T=T_guess), ipopt_options=opts)
+                    r = oc.solve(oc.initial_guess(x=xs, u=z, T=T_guess), ipopt_options=opts,
+                                 on_iteration=hook)
                 else:
-                    r = oc.solve(warm=r, ipopt_options=opts)
+                    r = oc.solve(warm=r, ipopt_options=opts, on_iteration=hook)
             except OCPError as e:
                 st = e.result.stats if e.result is not None else {}
                 _add_solve(total, st)
@@ -596,6 +603,16 @@ class ManeuverProblem:
             self.log(f"{man.describe()}, {n} intervals, {problem}: {total['iterations']} "
                      f"iterations ({rounds} corrections), {total['wall_s']:.1f} s{extra}")
         return oc, r
+
+    def _iteration_hook(self, note: str):
+        """The per-iteration callback of one NLP solve for self.progress (None without it)."""
+        if self.progress is None:
+            return None
+
+        def hook():
+            self.iterations_run += 1
+            self.progress(self.iterations_run, None, note)
+        return hook
 
     def result(self, man: Maneuver, n: int, r, problem: str, solves: list) -> ManeuverResult:
         """The ManeuverResult (SI) of a CollocationResult of this problem's NLP."""

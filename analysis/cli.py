@@ -428,7 +428,14 @@ def cmd_trim(args) -> int:
 def cmd_stability(args) -> int:
     from ocp.trim import TrimError
 
-    from .frequency import actuator_bode, vehicle_bode
+    from .frequency import (
+        ACTUATOR_DB,
+        ACTUATOR_NOTE,
+        VEHICLE_DB,
+        VEHICLE_NOTE,
+        actuator_bode,
+        vehicle_bode,
+    )
     from .stability import hover_stability, state_scales
 
     ins = load_insect(args.species, args.set)
@@ -457,10 +464,11 @@ def cmd_stability(args) -> int:
                 dpi=120),
             save_figure(out / "bode_actuator.png", plots.bode_figure(
                 f"{ins.name}: thorax actuator G(jw), linear loaded model",
-                actuator_bode(ins)), dpi=120),
+                actuator_bode(ins), unit=ACTUATOR_DB, inputs_note=ACTUATOR_NOTE), dpi=120),
             save_figure(out / "bode_vehicle.png", plots.bode_figure(
                 f"{ins.name}: hover, control axes -> attitude (averaged linear model)",
-                vehicle_bode(ins, lin), pairs=[(0, 1), (1, 2), (2, 3)]), dpi=120),
+                vehicle_bode(ins, lin), pairs=[(0, 1), (1, 2), (2, 3)], unit=VEHICLE_DB,
+                inputs_note=VEHICLE_NOTE), dpi=120),
             write_json(out / "stability.json", record),
         ]
         text += "\n\nwrote " + ", ".join(str(p) for p in written)
@@ -544,7 +552,7 @@ def cmd_maneuver(args) -> int:
     if args.size is not None:  # degrees for a turn, millimetres for a hop or a climb
         size = math.radians(args.size) if args.kind == "yaw" else args.size * 1e-3
     try:
-        with _closing(_progress(args, f"maneuver {args.kind}", unit="IPOPT it")) as bar:
+        with _closing(_progress(args, f"maneuver {args.kind} (IPOPT)", unit=" it")) as bar:
             rep = run_maneuver_study(ins, args.kind, size=size, n_beats=args.beats,
                                      progress=bar)
     except (OCPError, TrimError) as e:  # ManeuverError is an OCPError

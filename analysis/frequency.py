@@ -23,6 +23,14 @@ from vifs_sym.controls import CONTROL_AXES, mixer
 
 ATTITUDE = ["roll", "pitch", "yaw"]
 
+# what 0 dB is in the figures (the Bode data stays SI: rad per N m, rad per rad)
+ACTUATOR_DB = (np.degrees(1.0) * 1e-6, "1 deg of wing angle per uN m of input torque")
+ACTUATOR_NOTE = ("inputs: the thorax torques u_stroke, u_rotation of one wing; outputs: its "
+                 "stroke and rotation angles")
+VEHICLE_DB = (1.0, "1 deg of attitude per deg of control axis")
+VEHICLE_NOTE = ("inputs: control axes (rad); differential = left + delta/2, right - delta/2; "
+                "collective = both wings")
+
 
 def attitude_model(lin: Linearization):
     """The linearised hover from the control axes (rad) to roll, pitch, yaw (rad), as a

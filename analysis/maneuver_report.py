@@ -165,40 +165,43 @@ def maneuver_figure(report: ManeuverReport) -> Figure:
     (solid), and the per-wingbeat control parameters with the peak actuator input."""
     r, pb = report.result, report.playback
     t_ms = pb.t * 1e3
-    fig = _figure(9.5, 8.0)
+    fig = _figure(9.5, 9.0)
     ax_p, ax_a, ax_z, ax_t = fig.subplots(4, 1, sharex=True)
     colors = ("tab:red", "tab:green", "tab:blue")
     for name, c in zip(("x", "y", "z"), colors, strict=True):
-        ax_p.plot(t_ms, BODY.get(pb.x_full, name) * 1e3, color=c, lw=1.4,
-                  label=f"{name}, full model")
-        ax_p.plot(t_ms, BODY.get(pb.x_avg, name) * 1e3, color=c, lw=1.2, ls="--",
-                  label=f"{name}, averaged optimum")
+        ax_p.plot(t_ms, BODY.get(pb.x_full, name) * 1e3, color=c, lw=1.4, label=name)
+        ax_p.plot(t_ms, BODY.get(pb.x_avg, name) * 1e3, color=c, lw=1.2, ls="--")
     for name, c in zip(("roll", "pitch", "yaw"), colors, strict=True):
-        ax_a.plot(t_ms, np.degrees(BODY.get(pb.x_full, name)), color=c, lw=1.4,
-                  label=f"{name}, full")
-        ax_a.plot(t_ms, np.degrees(BODY.get(pb.x_avg, name)), color=c, lw=1.2, ls="--",
-                  label=f"{name}, averaged")
+        ax_a.plot(t_ms, np.degrees(BODY.get(pb.x_full, name)), color=c, lw=1.4, label=name)
+        ax_a.plot(t_ms, np.degrees(BODY.get(pb.x_avg, name)), color=c, lw=1.2, ls="--")
     edges = r.t * 1e3
     pcolors = ("tab:purple", "tab:brown", "tab:olive", "tab:cyan")
     controls = control_layout()
     for name, c in zip(CONTROL_PARAMS, pcolors, strict=True):
         for wing, ls, lw in (("left", "-", 1.8), ("right", "--", 1.1)):
             vals = np.degrees(controls.get(r.z, f"{name}_{wing}"))
-            ax_z.stairs(vals, edges, color=c, ls=ls, lw=lw, label=f"{name}, {wing}")
+            # baseline=None: the steps alone, not closed down to zero at both ends
+            ax_z.stairs(vals, edges, color=c, ls=ls, lw=lw, baseline=None,
+                        label=name if wing == "left" else None)
     per_beat = np.array(r.verification.get("peak_torque_ratio_along_trajectory", r.torque_ratio))
-    ax_t.stairs(per_beat * r.torque_limit * 1e6, edges, color=LEFT, lw=1.6,
-                label="averaged optimum (256 phases along the trajectory)")
-    ax_t.stairs(pb.peak_torque_ratio_per_beat * r.torque_limit * 1e6, edges, color=RIGHT,
-                lw=1.2, label=f"full model ({pb.steps_per_beat} steps per wingbeat)")
-    ax_t.axhline(r.torque_limit * 1e6, color="k", lw=1.0, ls=":", label="torque limit")
+    lim = r.torque_limit * 1e6
+    ax_t.stairs(per_beat * lim, edges, color=LEFT, lw=1.6, baseline=None,
+                label="averaged optimum\n(256 phases)")
+    ax_t.stairs(pb.peak_torque_ratio_per_beat * lim, edges, color=RIGHT, lw=1.2,
+                baseline=None, label=f"full model\n({pb.steps_per_beat} steps/beat)")
+    ax_t.axhline(lim, color="k", lw=1.0, ls=":", label="torque limit")
     ax_p.set_ylabel("position (mm)\ninertial, z up")
     ax_a.set_ylabel("attitude (deg)\n+pitch = nose down")
     ax_z.set_ylabel("control\nparameters (deg)")
     ax_t.set_ylabel("peak actuator\ninput (uN m)")
     ax_t.set_xlabel("time (ms); controls change at wingbeat boundaries")
+    ax_p.set_title("solid: full model, open loop; dashed: averaged optimum", fontsize="small",
+                   loc="left")
+    ax_z.set_title("solid: left wing; dashed: right wing", fontsize="small", loc="left")
     for ax in (ax_p, ax_a, ax_z, ax_t):
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")
-    fig.suptitle(f"{report.insect}: {r.maneuver.describe()} in {r.n_beats} wingbeats; "
-                 "dashed averaged optimum, solid full model open loop")
+    fig.suptitle(f"{report.insect}: {r.maneuver.describe()} in {r.n_beats} wingbeats\n"
+                 "averaged optimum and its open-loop playback on the full flapping model",
+                 fontsize="medium")
     return fig

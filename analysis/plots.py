@@ -132,11 +132,23 @@ def eigenvalue_figure(species: str, groups: dict[str, np.ndarray], floquet=None,
     return fig
 
 
+def _scaled_name(name: str, scale: float) -> str:
+    """A state's tick label with the scale its component was divided by."""
+    if name.startswith("v"):
+        return f"{name}\n/ {scale:.3g} m/s"
+    if name.startswith("w"):
+        return f"{name}\n/ {scale:.3g} 1/s"
+    if name in ("x", "y", "z"):
+        return f"{name}\n/ {scale * 1e3:.3g} mm"
+    return f"{name}\n(rad)" if scale == 1.0 else f"{name}\n/ {scale:.3g}"
+
+
 def mode_shapes_figure(species: str, modes: dict[str, list], states: dict[str, list],
                        scales: dict[str, np.ndarray], A: dict[str, np.ndarray]) -> Figure:
     """|eigenvector| of every mode in scaled units (velocities / (L f), rates / f, angles in
-    rad), one panel per subsystem."""
-    fig = _figure(3.0 * len(modes), 7.5)
+    rad; each tick says its scale), one panel per subsystem, each mode normalised to its
+    largest component."""
+    fig = _figure(3.2 * len(modes) + 0.4, 7.5)
     axes = np.atleast_1d(fig.subplots(len(modes), 1))
     for ax, (name, ms) in zip(axes, modes.items(), strict=True):
         lam, vec = np.linalg.eig(A[name])
@@ -149,33 +161,52 @@ def mode_shapes_figure(species: str, modes: dict[str, list], states: dict[str, l
             label = f"{m.eigenvalue.real:.3g}{m.eigenvalue.imag:+.3g}j"
             ax.bar(np.arange(len(names)) + (k - (len(ms) - 1) / 2) * width, v, width,
                    label=label)
-        ax.set_xticks(range(len(names)), names)
-        ax.set_ylabel("|component|, scaled")
+        ax.set_xticks(range(len(names)), [_scaled_name(n, float(c)) for n, c in
+                                          zip(names, scales[name], strict=True)])
+        ax.set_ylabel("|component| / largest,\nin scaled units")
         ax.set_title(f"{name} modes (eigenvalue, 1/s)", fontsize="medium")
         ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
         ax.grid(True, axis="y", alpha=0.3)
-    fig.suptitle(f"{species}: mode shapes at hover")
+    fig.suptitle(f"{species}: mode shapes at hover; scaled units: angles in rad, velocities "
+                 "over L f, rates over f\n(L wing length, f wingbeat frequency)",
+                 fontsize="medium")
     return fig
 
 
-def bode_figure(title: str, bode, pairs: list[tuple[int, int]] | None = None) -> Figure:
-    """Magnitude (dB) and phase (deg) of selected (output, input) entries of a Bode."""
+def bode_figure(title: str, bode, pairs: list[tuple[int, int]] | None = None,
+                unit: tuple[float, str] = (1.0, "1 output unit per input unit"),
+                inputs_note: str | None = None) -> Figure:
+    """Magnitude (dB) and phase (deg) of selected (output, input) entries of a Bode. unit:
+    (factor on the response, what 0 dB then is), e.g. (deg per uN m from rad per N m, "1 deg
+    per uN m"). Curves are drawn wide under narrow, dashed ones, so that coinciding ones stay
+    visible, and phases that coincide are said to."""
     n_out, n_in = bode.response.shape[1:]
     pairs = pairs or [(i, j) for i in range(n_out) for j in range(n_in)]
-    fig = _figure(6.0, 7.5)
+    fig = _figure(6.5, 8.0)
     ax_m, ax_p = fig.subplots(2, 1, sharex=True)
-    mag, ph = bode.magnitude_db(), bode.phase_deg()
-    for i, j in pairs:
+    scale, ref = unit
+    mag = 20 * np.log10(np.maximum(np.abs(bode.response) * scale, 1e-300))
+    ph = bode.phase_deg()
+    styles = [{"lw": 3.6, "alpha": 0.55}, {"lw": 2.2, "ls": "--"}, {"lw": 1.4, "ls": "-."},
+              {"lw": 1.0, "ls": ":"}]
+    for k, (i, j) in enumerate(pairs):
         label = f"{bode.inputs[j]} -> {bode.outputs[i]}"
-        ax_m.semilogx(bode.freqs_hz, mag[:, i, j], label=label)
-        ax_p.semilogx(bode.freqs_hz, ph[:, i, j], label=label)
+        st = styles[k % len(styles)]
+        ax_m.semilogx(bode.freqs_hz, mag[:, i, j], label=label, **st)
+        ax_p.semilogx(bode.freqs_hz, ph[:, i, j], label=label, **st)
+    phases = np.array([ph[:, i, j] for i, j in pairs])
+    if len(pairs) > 1 and np.ptp(phases, axis=0).max() < 1.0:
+        ax_p.set_title("the phases of all pairs coincide (within 1 deg)", fontsize="small",
+                       loc="left")
     ax_m.set_ylabel("magnitude (dB)")
+    ax_m.set_title(f"magnitude in dB re {ref} (0 dB)", fontsize="small", loc="left")
     ax_p.set_ylabel("phase (deg)")
     ax_p.set_xlabel("frequency (Hz)")
     for ax in (ax_m, ax_p):
         ax.grid(True, which="both", alpha=0.3)
-    ax_m.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    fig.suptitle(title)
+        ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.suptitle(title + ("" if inputs_note is None else "\n" + inputs_note),
+                 fontsize="medium")
     return fig
 
 

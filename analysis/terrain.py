@@ -426,7 +426,7 @@ def run_terrain_flapping(insect: Insect | None = None, speed: float = 0.5,
 def terrain_figure(result: TerrainResult) -> Figure:
     """Reference Fig. 17: ground profile and insect height along x (top), the thresholded flow
     signal with the two thresholds (bottom)."""
-    fig = Figure(figsize=(7.0, 5.5), layout="constrained")
+    fig = Figure(figsize=(8.5, 5.5), layout="constrained")
     FigureCanvasAgg(fig)
     ax_h, ax_f = fig.subplots(2, 1, sharex=True)
     x_cm = result.x * 100
@@ -434,7 +434,8 @@ def terrain_figure(result: TerrainResult) -> Figure:
                       color="tab:brown", alpha=0.4, label="ground")
     ax_h.plot(x_cm, result.height * 100, color="tab:blue", label="insect")
     ax_h.set_ylabel("height (cm)")
-    ax_h.legend(loc="upper left", fontsize="small")
+    # legends outside the axes: inside they covered the flow trace
+    ax_h.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     body = ("flapping model under LQR" if result.flapping else "guided body (kinematic)")
     ax_h.set_title(f"{body}, {result.speed:.2g} m/s; "
                    f"min clearance {result.min_clearance * 100:.1f} cm"
@@ -442,15 +443,15 @@ def terrain_figure(result: TerrainResult) -> Figure:
     x_fine = (result.x_fine if result.x_fine is not None
               else result.x[0] + result.speed * result.t_fine) * 100
     ax_f.plot(x_fine, result.flow_raw_fine, color="0.75", lw=0.5, label="EMD sum $y_f$")
-    ax_f.plot(x_fine, result.flow_fine, color="tab:blue", label="accumulated (leaky)")
-    ax_f.axhline(result.upper, color="tab:red", ls="--", label="upper threshold (climb)")
-    ax_f.axhline(result.lower, color="tab:green", ls="--", label="lower threshold (descend)")
+    ax_f.plot(x_fine, result.flow_fine, color="tab:blue", label="accumulated\n(leaky)")
+    ax_f.axhline(result.upper, color="tab:red", ls="--", label="upper threshold\n(climb)")
+    ax_f.axhline(result.lower, color="tab:green", ls="--", label="lower threshold\n(descend)")
     span = max(result.upper, np.percentile(np.abs(result.flow_fine), 99)) if result.t_fine.size \
         else result.upper
     ax_f.set_ylim(-0.5 * span, 1.6 * span)
     ax_f.set_ylabel("optic flow (luminance$^2$)")
     ax_f.set_xlabel("x (cm)")
-    ax_f.legend(loc="upper right", fontsize="x-small", ncol=2)
+    ax_f.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")
     for ax in (ax_h, ax_f):
         ax.grid(True, alpha=0.3)
     return fig

@@ -37,6 +37,7 @@ from .plots import _figure
 from .units import prefixed, quantity
 
 FREE, KIN, TRIM = "tab:blue", "tab:orange", "0.45"
+AOA_MIN_SPEED = 0.05  # fraction of the peak stroke rate below which the AoA is not drawn
 OBJECTIVE_TEXT = {
     "positive_power": "mean positive actuator power",
     "aero_power": "mean aerodynamic power",
@@ -370,7 +371,11 @@ def wingbeat_figure(report: WingbeatReport) -> Figure:
         ph = np.arange(len(tr["t_s"])) / len(tr["t_s"])  # outputs at the step starts
         ax_s.plot(ph, np.degrees(tr["stroke_l"]), color=color, ls=ls, label=label)
         ax_r.plot(ph, np.degrees(tr["rotation_l"]), color=color, ls=ls, label=label)
-        ax_a.plot(ph, np.degrees(tr["aoa_l"]), color=color, ls=ls, label=label)
+        # at stroke reversal the wing hardly moves and the angle of attack is undefined (the
+        # model's smoothed value there is a placeholder, ~45 deg): not drawn
+        rate = np.abs(tr["stroke_rate_l"])
+        aoa = np.where(rate >= AOA_MIN_SPEED * rate.max(), np.degrees(tr["aoa_l"]), np.nan)
+        ax_a.plot(ph, aoa, color=color, ls=ls, label=label)
         ax_u.step(ph, tr["u_stroke_l"] * 1e6, where="post", color=color, ls=ls,
                   label=f"stroke input, {label}")
         ax_u.step(ph, tr["u_rotation_l"] * 1e6, where="post", color=color, ls=ls, lw=0.8,
@@ -383,6 +388,9 @@ def wingbeat_figure(report: WingbeatReport) -> Figure:
     ax_s.set_ylabel("stroke (deg)")
     ax_r.set_ylabel("rotation (deg)")
     ax_a.set_ylabel("angle of\nattack (deg)")
+    ax_a.set_title(f"angle of attack, not drawn where the stroke speed is under "
+                   f"{AOA_MIN_SPEED:.0%} of its peak (stroke reversal: no defined flow "
+                   "direction)", fontsize="small", loc="left")
     ax_u.set_ylabel("input (uN m)\ndotted: limit")
     ax_f.set_ylabel("force (mN)")
     ax_f.set_xlabel("phase (wingbeats); 0 = rear stroke reversal")

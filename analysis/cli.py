@@ -50,6 +50,7 @@ from vifs_sym.params import schema
 
 from . import forces as fz
 from .io import dumps_json, save_figure, save_npz, write_json
+from .progress import ProgressBar, closing
 from .units import quantity
 
 PROG = "vifs"
@@ -441,7 +442,7 @@ def cmd_stability(args) -> int:
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
     try:
-        with _closing(_progress(args, "stability", unit="step")) as bar:
+        with closing(_progress(args, "stability", unit="step")) as bar:
             rep = hover_stability(ins, n_phase=args.phases, steps_per_beat=args.steps_per_beat,
                                   progress=bar)
     except TrimError as e:
@@ -486,7 +487,7 @@ def cmd_terrain(args) -> int:
         how = ["a GUIDED body: constant speed, level attitude, first-order climb rate steered "
                "by the two-threshold rule (--guided)"]
     else:
-        with _closing(_progress(args, "flying")) as bar:
+        with closing(_progress(args, "flying")) as bar:
             r = run_terrain_flapping(ins, speed=args.speed, start_height=args.height,
                                      progress=bar)
         m = r.meta
@@ -524,7 +525,7 @@ def cmd_wingbeat(args) -> int:
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
     try:
-        with _closing(_progress(args, "wingbeat", unit="step")) as bar:
+        with closing(_progress(args, "wingbeat", unit="step")) as bar:
             rep = run_wingbeat_study(ins, args.objective, n_intervals=args.intervals,
                                      progress=bar)
     except OCPError as e:
@@ -552,7 +553,7 @@ def cmd_maneuver(args) -> int:
     if args.size is not None:  # degrees for a turn, millimetres for a hop or a climb
         size = math.radians(args.size) if args.kind == "yaw" else args.size * 1e-3
     try:
-        with _closing(_progress(args, f"maneuver {args.kind} (IPOPT)", unit=" it")) as bar:
+        with closing(_progress(args, f"maneuver {args.kind} (IPOPT)", unit=" it")) as bar:
             rep = run_maneuver_study(ins, args.kind, size=size, n_beats=args.beats,
                                      progress=bar)
     except (OCPError, TrimError) as e:  # ManeuverError is an OCPError
@@ -657,49 +658,13 @@ def _mismatch(text: str) -> dict[str, float]:
     return kv
 
 
-class _Bar:
-    """A tqdm bar on stderr as a progress callback, bar(done, total=None, note=None): total
-    None for work whose length is not known ahead (IPOPT iterations), note the stage now
-    running. close() when the work ends (also on an error), so no bar is left on the screen."""
-
-    def __init__(self, what: str, unit: str):
-        self.what, self.unit, self.bar = what, unit, None
-
-    def __call__(self, done: int, total: int | None = None, note: str | None = None):
-        from tqdm import tqdm
-
-        if self.bar is None:
-            self.bar = tqdm(total=total, desc=self.what, unit=self.unit, leave=False,
-                            file=sys.stderr, dynamic_ncols=True)
-        if total != self.bar.total:
-            self.bar.total = total
-        self.bar.n = done
-        if note is not None:
-            self.bar.set_postfix_str(note, refresh=False)
-        self.bar.refresh()
-        if total is not None and done >= total:
-            self.close()
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
-
-
-def _progress(args, what: str, unit: str = "beat") -> _Bar | None:
+def _progress(args, what: str, unit: str = "beat") -> ProgressBar | None:
     """The progress callback of a long command: a bar on stderr when stderr is a terminal and
     the output is text; under --json, or not on a terminal, only with --progress. None when
     no bar is shown, so the library skips the reporting (for IPOPT, its iteration callback)."""
     if not (getattr(args, "progress", False) or (not args.json and sys.stderr.isatty())):
         return None
-    return _Bar(what, unit)
-
-
-def _closing(bar):
-    """A context that closes the bar (or nothing) at the end of the work, error or not."""
-    import contextlib
-
-    return contextlib.closing(bar) if bar is not None else contextlib.nullcontext()
+    return ProgressBar(what, unit)
 
 
 def cmd_fly(args) -> int:
@@ -733,10 +698,10 @@ def cmd_fly(args) -> int:
     if sc.controller == "lqr":  # the LQR and its filter compile into the loop, end to end
         from .compiled_loop import CompiledLoop
 
-        with _closing(_progress(args, "flying")) as bar:
+        with closing(_progress(args, "flying")) as bar:
             r = CompiledLoop(loop).fly(progress=bar)
     else:  # the QP is solved from Python between the compiled wingbeats
-        with _closing(_progress(args, "flying")) as bar:
+        with closing(_progress(args, "flying")) as bar:
             r = loop.fly(progress=bar)
     record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set)}
     text = format_flight(r)

@@ -84,25 +84,33 @@ def wingbeat_figures(ins, n_intervals, repeats) -> dict:
     return {"cold": c, "warm_1pct_heavier": w, "kinematic": k}
 
 
-def maneuver_run(ins, trim, kind, size, n_beats, rebuild: bool) -> dict:
+def maneuver_run(ins, trim, kind, size, n_beats, rebuild: bool, what: str = "maneuver"
+                 ) -> dict:
     """One maneuver by a new ManeuverProblem: wall time of construction and solve, and what
     the optimiser did (NLP solves, correction rounds, IPOPT iterations and time, solver
-    builds and the time they took)."""
+    builds and the time they took). On a terminal a bar on stderr counts the IPOPT
+    iterations (through the problem's progress callback; its cost, one Python call per IPOPT
+    iteration, each of which takes 0.1-1 s, is far below the timing's noise)."""
     from analysis.maneuver_report import N_GUESS
+    from analysis.progress import ProgressBar, closing
     from ocp.collocation import OCPError
     from ocp.maneuver import Maneuver, ManeuverProblem
     from ocp.maneuver_search import minimum_time
 
     man = Maneuver.standard(kind, ins, size)
 
+    bar = ProgressBar.on_terminal(what, " it")
+
     def run():
-        problem = ManeuverProblem(ins, trim.u, trim.x, rebuild_each_round=rebuild)
+        problem = ManeuverProblem(ins, trim.u, trim.x, rebuild_each_round=rebuild,
+                                  progress=bar)
         if n_beats is None:
             return minimum_time(problem, man, n_guess=N_GUESS[kind], verify=False)
         return problem.solve(man, n_beats)
 
     try:
-        wall, res = timed(run)
+        with closing(bar):
+            wall, res = timed(run)
     except OCPError as e:  # a maneuver without a solution is a figure too
         return {"error": " ".join(str(e).split())}
     solves = res.solves
@@ -128,9 +136,11 @@ def maneuver_figures(ins, repeats: int, long: bool, log) -> dict:
     for name, kind, size, n_beats in COMPARED:
         before, after = [], []
         for _ in range(repeats):  # alternate, so that both see the same machine load
-            before.append(maneuver_run(ins, trim, kind, size, n_beats, rebuild=True))
+            before.append(maneuver_run(ins, trim, kind, size, n_beats, rebuild=True,
+                                       what=f"{name}, before"))
             log(f"  {DESCRIBE[name]}, before: {_line(before[-1])}")
-            after.append(maneuver_run(ins, trim, kind, size, n_beats, rebuild=False))
+            after.append(maneuver_run(ins, trim, kind, size, n_beats, rebuild=False,
+                                      what=f"{name}, after"))
             log(f"  {DESCRIBE[name]}, after:  {_line(after[-1])}")
         b, a = best_run(before), best_run(after)
         fig = {"before": b, "after": a}
@@ -144,7 +154,8 @@ def maneuver_figures(ins, repeats: int, long: bool, log) -> dict:
                     a["x_end"], b["x_end"], strict=True))}
         out[name] = fig
     for name, kind, size, n_beats in LONG if long else []:
-        out[name] = {"after": maneuver_run(ins, trim, kind, size, n_beats, rebuild=False)}
+        out[name] = {"after": maneuver_run(ins, trim, kind, size, n_beats, rebuild=False,
+                                           what=name)}
         log(f"  {DESCRIBE[name]}: {_line(out[name]['after'])}")
     return out
 
@@ -197,6 +208,7 @@ def main(argv=None) -> int:
         log(f"  {line}")
     r = {"species": ins.name, "intervals": args.intervals, "repeats": args.repeats}
     if not args.no_wingbeat:
+        log("optimal hovering wingbeat ...")
         r["wingbeat"] = w = wingbeat_figures(ins, args.intervals, args.repeats)
         r["aims"] = {"wingbeat_cold_s": {"aim": AIMS["wingbeat_cold_s"],
                                          "reached": w["cold"]["total_s"]},
@@ -205,6 +217,7 @@ def main(argv=None) -> int:
         for v in r["aims"].values():
             v["met"] = v["reached"] <= v["aim"]
     if not args.no_maneuvers:
+        log("maneuvers (the hover trim first) ...")
         r["maneuvers"] = maneuver_figures(ins, args.repeats, args.long, log)
     if args.json:
         print(json.dumps(r, indent=2, default=str))

@@ -493,6 +493,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.seconds <= 0 or args.numpy_seconds <= 0 or args.steps_per_beat < 1:
         ap.error("--seconds and --numpy-seconds must be > 0, --steps-per-beat >= 1")
+    log(f"simulate benchmark: {args.species}, {args.seconds:g} s of flight at "
+        f"{args.steps_per_beat} RK4 steps per wingbeat: (a) compiled C and (b) CasADi's "
+        "virtual machine, (c, d) two NumPy baselines, (e) states only, (f) each sensor, "
+        "(g) Simulator.step, (h) the first run against a repeated one, the divergence "
+        "check. Expect ~25 s on a 2-core machine (compiling the model is most of it).")
     result = run(args)
     print(json.dumps(result, indent=2) if args.json else report(result))
     return 0

@@ -232,5 +232,15 @@ def test_study_report_and_figure(blowfly):
     text = format_maneuver(rep)
     print("\n" + text)
     assert "full flapping model" in text and "20 (" in text
+    # the playback's numbers are deviations from the averaged prediction, and say so; a peak
+    # input over the limit is flagged
+    assert "deviation from the averaged prediction" in text
+    assert ("OVER the" in text) == (rep.playback.peak_torque_ratio > 1.0)
     fig = maneuver_figure(rep)
     assert len(fig.axes) == 4
+    fig.canvas.draw()
+    width = fig.bbox.width
+    for ax in fig.axes:  # the legends take well under 40 % of the width
+        assert ax.get_legend().get_window_extent().width < 0.25 * width
+    title = fig._suptitle.get_window_extent()
+    assert title.x0 >= 0 and title.x1 <= width  # the title fits

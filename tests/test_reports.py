@@ -1,0 +1,87 @@
+"""What the reports and figures show a reader: units with sensible digits, quantities that
+compare, no placeholder values drawn, scales and references stated, legends off the data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis.cli import main
+
+
+@pytest.fixture(scope="module")
+def drosophila_study():
+    import vifs_sym as vs
+    from analysis.wingbeat_report import run_wingbeat_study
+
+    return run_wingbeat_study(vs.Insect.preset("drosophila"), n_intervals=12, refine=False,
+                              measure_warm=False)
+
+
+def test_a_fruit_fly_s_powers_read_in_microwatts(capsys):
+    assert main(["trim", "--species", "drosophila"]) == 0
+    text = capsys.readouterr().out
+    line = next(ln for ln in text.splitlines() if ln.startswith("power"))
+    assert "uW" in line and "0.0" not in line  # 14.46 uW, not 0.014 mW
+    assert "nN m" in next(ln for ln in text.splitlines() if ln.startswith("peak actuator"))
+
+
+def test_wingbeat_text_compares_like_with_like(drosophila_study):
+    from analysis.wingbeat_report import format_wingbeat
+
+    text = format_wingbeat(drosophila_study)
+    assert "mean positive actuator power (uW)" in text
+    row = next(ln for ln in text.splitlines() if "rms |u| / limit" in ln)
+    peak = next(ln for ln in text.splitlines() if "peak |u| / limit" in ln)
+    rms, top = (np.array(r.split()[-3:], float) for r in (row, peak))
+    assert np.all(rms <= top + 1e-12)  # per input: comparable with the peak
+
+
+def test_wingbeat_figure_draws_no_placeholder_angle_of_attack(drosophila_study):
+    from analysis.wingbeat_report import AOA_MIN_SPEED, wingbeat_figure
+
+    fig = wingbeat_figure(drosophila_study)
+    ax_a = fig.axes[2]
+    tr = drosophila_study.free.verification.traces
+    rate = np.abs(tr["stroke_rate_l"])
+    aoa = ax_a.get_lines()[0].get_ydata()
+    slow = rate < AOA_MIN_SPEED * rate.max()
+    assert slow.any() and np.isnan(aoa[slow]).all() and np.isfinite(aoa[~slow]).all()
+
+
+def test_bode_and_mode_figures_state_their_units(blowfly, trim):
+    from analysis import plots
+    from analysis.frequency import ACTUATOR_DB, ACTUATOR_NOTE, actuator_bode
+    from analysis.stability import modes, state_scales
+    from ocp.linearize import LATERAL, linearize
+
+    fig = plots.bode_figure("thorax", actuator_bode(blowfly), unit=ACTUATOR_DB,
+                            inputs_note=ACTUATOR_NOTE)
+    ax_m, ax_p = fig.axes
+    assert "deg of wing angle per uN m" in ax_m.get_title(loc="left")
+    assert "coincide" in ax_p.get_title(loc="left")  # the four phases are one curve
+    lin = linearize(blowfly, trim)
+    idx = [lin.states.index(n) for n in LATERAL]
+    A = lin.A[np.ix_(idx, idx)]
+    ms = {"lateral": modes(A, LATERAL, blowfly)}
+    fig = plots.mode_shapes_figure("blowfly", ms, {"lateral": LATERAL},
+                                   {"lateral": state_scales(blowfly, LATERAL)}, {"lateral": A})
+    ticks = [t.get_text() for t in fig.axes[0].get_xticklabels()]
+    assert any("m/s" in t for t in ticks) and any("1/s" in t for t in ticks)
+
+
+def test_simulation_figures_give_height_and_velocity_their_own_panels(tmp_path, capsys):
+    assert main(["simulate", "--beats", "4", "--sensors", "ocelli,compass,halteres",
+                 "--out", str(tmp_path)]) == 0
+    for name in ("trajectory.png", "sensors.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    from analysis import plots
+    from vifs_sym import FlightModel, Insect
+    from vifs_sym.integrators import Simulator
+
+    model = FlightModel(Insect.preset("blowfly_mfi"))
+    run = Simulator(model, steps_per_beat=20).run(3)
+    fig = plots.trajectory_figure(run, "blowfly")
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert len(fig.axes) == 4 and any("height" in lb for lb in labels)
+    assert any("velocity" in lb for lb in labels)

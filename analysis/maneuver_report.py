@@ -51,24 +51,34 @@ class ManeuverReport:
 
 def run_maneuver_study(insect: vs.Insect | str, kind: str, size: float | None = None,
                        n_beats: int | None = None, n_guess: int | None = None,
-                       orbit: bool = True, steps_per_beat: int = 40,
+                       orbit: bool = True, steps_per_beat: int = 40, progress=None,
                        **problem_options) -> ManeuverReport:
     """kind: yaw | hop | climb (ocp.maneuver.Maneuver.standard; size in rad or m overrides the
     default 90 deg or three wing lengths). n_beats None: minimum time. problem_options go to
     ocp.maneuver.ManeuverProblem (n_phase, torque_phases, max_tilt, max_turn_per_beat, ...).
-    Raises ocp.trim.TrimError (no hover) or ocp.maneuver.ManeuverError (no maneuver)."""
+    progress: called as progress(IPOPT iterations so far, None, what runs now), after every
+    IPOPT iteration and at each stage. Raises ocp.trim.TrimError (no hover) or
+    ocp.maneuver.ManeuverError (no maneuver)."""
     from ocp.trim import hover_trim, periodic_orbit
 
+    def stage(note: str, problem=None):
+        if progress is not None:
+            progress(0 if problem is None else problem.iterations_run, None, note)
+
     ins = vs.Insect.preset(insect) if isinstance(insect, str) else insect
+    stage("hover trim")
     tr = hover_trim(ins)
-    problem = ManeuverProblem(ins, tr.u, tr.x, **problem_options)
+    problem = ManeuverProblem(ins, tr.u, tr.x, progress=progress, **problem_options)
     man = Maneuver.standard(kind, ins, size)
     if n_beats is None:
         res = minimum_time(problem, man, n_guess=n_guess or N_GUESS[kind])
     else:
         res = problem.solve(man, n_beats)
+        stage("verification", problem)
         verify(problem, res)
+    stage("periodic hover orbit of the full model", problem)
     orb = periodic_orbit(ins, tr, steps_per_beat=steps_per_beat) if orbit else None
+    stage("open-loop playback on the full model", problem)
     pb = playback(problem, res, x0=None if orb is None else orb.x0,
                   u_hover_full=None if orb is None else orb.u, steps_per_beat=steps_per_beat)
     opts = {"n_phase": problem.n_phase, "torque_phases": problem.torque_phases,
@@ -131,11 +141,20 @@ def format_maneuver(report: ManeuverReport) -> str:
                      "rad per wingbeat")
     start = "the periodic hover orbit" if report.orbit else "the averaged hover state"
     lines.append(f"  full flapping model, open loop from {start} "
-                 f"({pb.steps_per_beat} RK4 steps per wingbeat):")
-    lines.append(f"    end of the maneuver  {_deviation_text(pb.final_deviation)}")
+                 f"({pb.steps_per_beat} RK4 steps per wingbeat); its deviation from the "
+                 "averaged prediction:")
+    lines.append(f"    at the end           {_deviation_text(pb.final_deviation)}")
     lines.append(f"    last wingbeat mean   {_deviation_text(pb.final_beat_mean_deviation)}")
-    lines.append(f"    peak input           {pb.peak_torque_ratio * lim:.3g} uN m (limit "
-                 f"{lim:.3g})")
+    over = pb.peak_torque_ratio_per_beat > 1.0
+    if over.any():
+        lines.append(f"    peak input           {pb.peak_torque_ratio * lim:.3g} uN m: OVER the "
+                     f"{lim:.3g} uN m limit by {(pb.peak_torque_ratio - 1) * 100:.2g} % in "
+                     f"{int(over.sum())} of {over.size} wingbeats (the full model needs more "
+                     "input for these wing motions than the averaged one; a real thorax would "
+                     "saturate there)")
+    else:
+        lines.append(f"    peak input           {pb.peak_torque_ratio * lim:.3g} uN m (limit "
+                     f"{lim:.3g} uN m): inside")
     lines.append("  (hover is open-loop unstable; the averaged model's lateral modes are the "
                  "poor ones: docs/stability.md)")
     return "\n".join(lines)
@@ -146,40 +165,43 @@ def maneuver_figure(report: ManeuverReport) -> Figure:
     (solid), and the per-wingbeat control parameters with the peak actuator input."""
     r, pb = report.result, report.playback
     t_ms = pb.t * 1e3
-    fig = _figure(9.5, 8.0)
+    fig = _figure(9.5, 9.0)
     ax_p, ax_a, ax_z, ax_t = fig.subplots(4, 1, sharex=True)
     colors = ("tab:red", "tab:green", "tab:blue")
     for name, c in zip(("x", "y", "z"), colors, strict=True):
-        ax_p.plot(t_ms, BODY.get(pb.x_full, name) * 1e3, color=c, lw=1.4,
-                  label=f"{name}, full model")
-        ax_p.plot(t_ms, BODY.get(pb.x_avg, name) * 1e3, color=c, lw=1.2, ls="--",
-                  label=f"{name}, averaged optimum")
+        ax_p.plot(t_ms, BODY.get(pb.x_full, name) * 1e3, color=c, lw=1.4, label=name)
+        ax_p.plot(t_ms, BODY.get(pb.x_avg, name) * 1e3, color=c, lw=1.2, ls="--")
     for name, c in zip(("roll", "pitch", "yaw"), colors, strict=True):
-        ax_a.plot(t_ms, np.degrees(BODY.get(pb.x_full, name)), color=c, lw=1.4,
-                  label=f"{name}, full")
-        ax_a.plot(t_ms, np.degrees(BODY.get(pb.x_avg, name)), color=c, lw=1.2, ls="--",
-                  label=f"{name}, averaged")
+        ax_a.plot(t_ms, np.degrees(BODY.get(pb.x_full, name)), color=c, lw=1.4, label=name)
+        ax_a.plot(t_ms, np.degrees(BODY.get(pb.x_avg, name)), color=c, lw=1.2, ls="--")
     edges = r.t * 1e3
     pcolors = ("tab:purple", "tab:brown", "tab:olive", "tab:cyan")
     controls = control_layout()
     for name, c in zip(CONTROL_PARAMS, pcolors, strict=True):
         for wing, ls, lw in (("left", "-", 1.8), ("right", "--", 1.1)):
             vals = np.degrees(controls.get(r.z, f"{name}_{wing}"))
-            ax_z.stairs(vals, edges, color=c, ls=ls, lw=lw, label=f"{name}, {wing}")
+            # baseline=None: the steps alone, not closed down to zero at both ends
+            ax_z.stairs(vals, edges, color=c, ls=ls, lw=lw, baseline=None,
+                        label=name if wing == "left" else None)
     per_beat = np.array(r.verification.get("peak_torque_ratio_along_trajectory", r.torque_ratio))
-    ax_t.stairs(per_beat * r.torque_limit * 1e6, edges, color=LEFT, lw=1.6,
-                label="averaged optimum (256 phases along the trajectory)")
-    ax_t.stairs(pb.peak_torque_ratio_per_beat * r.torque_limit * 1e6, edges, color=RIGHT,
-                lw=1.2, label=f"full model ({pb.steps_per_beat} steps per wingbeat)")
-    ax_t.axhline(r.torque_limit * 1e6, color="k", lw=1.0, ls=":", label="torque limit")
+    lim = r.torque_limit * 1e6
+    ax_t.stairs(per_beat * lim, edges, color=LEFT, lw=1.6, baseline=None,
+                label="averaged optimum\n(256 phases)")
+    ax_t.stairs(pb.peak_torque_ratio_per_beat * lim, edges, color=RIGHT, lw=1.2,
+                baseline=None, label=f"full model\n({pb.steps_per_beat} steps/beat)")
+    ax_t.axhline(lim, color="k", lw=1.0, ls=":", label="torque limit")
     ax_p.set_ylabel("position (mm)\ninertial, z up")
     ax_a.set_ylabel("attitude (deg)\n+pitch = nose down")
     ax_z.set_ylabel("control\nparameters (deg)")
     ax_t.set_ylabel("peak actuator\ninput (uN m)")
     ax_t.set_xlabel("time (ms); controls change at wingbeat boundaries")
+    ax_p.set_title("solid: full model, open loop; dashed: averaged optimum", fontsize="small",
+                   loc="left")
+    ax_z.set_title("solid: left wing; dashed: right wing", fontsize="small", loc="left")
     for ax in (ax_p, ax_a, ax_z, ax_t):
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")
-    fig.suptitle(f"{report.insect}: {r.maneuver.describe()} in {r.n_beats} wingbeats; "
-                 "dashed averaged optimum, solid full model open loop")
+    fig.suptitle(f"{report.insect}: {r.maneuver.describe()} in {r.n_beats} wingbeats\n"
+                 "averaged optimum and its open-loop playback on the full flapping model",
+                 fontsize="medium")
     return fig

@@ -207,8 +207,8 @@ def test_to_dict_round_trip(blowfly):
 def test_unreadable_or_misshapen_files_are_parameter_errors(tmp_path):
     """What a user can get wrong about the file itself is a ParameterError with one message
     (the CLI's exit 2), never an OSError or a stray exception from inside the loader."""
-    with pytest.raises(ParameterError, match="cannot read"):
-        vs.Insect.from_toml(tmp_path)  # a directory
+    with pytest.raises(ParameterError, match="is a directory, not a regular file"):
+        vs.Insect.from_toml(tmp_path)
     with pytest.raises(ParameterError, match="empty name"):
         vs.Insect.load("  ")
     binary = tmp_path / "binary.toml"

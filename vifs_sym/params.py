@@ -19,6 +19,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import os
+import stat
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +36,31 @@ DEG = math.pi / 180.0
 
 
 class ParameterError(ValueError):
-    """A parameter value or preset file is unusable; the message names the field."""
+    """A parameter value or preset file is unusable; the message names the field.
+
+    `field`: what was wrong, as the TOML names it ("wing.length_mm", "meta", "[limits]"), or
+    "species" for the file or preset name itself; None where no single field is to blame."""
+
+    def __init__(self, message: str, field: str | None = None):
+        super().__init__(message)
+        self.field = field
+
+
+# A preset file is a few kilobytes; anything past this is not one (and /dev/zero, or a file
+# that grows as it is read, must not be read until memory runs out).
+MAX_FILE_BYTES = 1 << 20
+
+
+def _shown(value, limit: int = 40) -> str:
+    """repr(value), cut where it is long (a 400-digit number, a deeply nested list) so that a
+    message stays one readable line."""
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):  # nested too deeply; an int of > 4300 digits
+        text = f"<{type(value).__name__}>"
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit - 3]}... ({len(text)} characters)"
 
 
 @dataclass(frozen=True)
@@ -231,38 +258,43 @@ class Insect:
 
     @staticmethod
     def preset(name: str) -> Insect:
-        path = SPECIES_DIR / f"{name}.toml"
-        if not path.exists():
+        """One of list_presets(), by its name (a name, never a path: "../x" is refused)."""
+        presets = list_presets()
+        if not isinstance(name, str) or name not in presets:
             raise ParameterError(
-                f"species: no preset named {name!r}; expected one of {', '.join(list_presets())}"
-            )
-        return Insect.from_toml(path)
+                f"species: no preset named {_shown(name)}; expected one of {', '.join(presets)}",
+                field="species")
+        return Insect.from_toml(SPECIES_DIR / f"{name}.toml")
 
     @staticmethod
     def load(name_or_path: str | Path) -> Insect:
         """A preset name, or the path of a TOML file of the same form."""
         if not str(name_or_path).strip():
             raise ParameterError("species: empty name; expected a preset name "
-                                 f"({', '.join(list_presets())}) or a TOML file")
+                                 f"({', '.join(list_presets())}) or a TOML file",
+                                 field="species")
         p = Path(name_or_path)
-        if p.suffix == ".toml" or p.exists():
+        # lexists: a symlink loop or a dangling link is a file the user named, not a preset
+        if p.suffix == ".toml" or os.path.lexists(p) or os.sep in str(name_or_path):
             return Insect.from_toml(p)
-        return Insect.preset(name_or_path)
+        return Insect.preset(str(name_or_path))
 
     @staticmethod
     def from_toml(path: str | Path) -> Insect:
+        """The vehicle of a TOML file. Every way the file can be unusable (not a regular file,
+        too large, not UTF-8, not TOML, a bad value) is a ParameterError naming the file and
+        the field."""
         path = Path(path)
+        text = _read_text(path)
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ParameterError(f"species: file {str(path)!r} not found") from None
-        except OSError as e:  # a directory, no permission, ...
-            raise ParameterError(f"species: cannot read {str(path)!r}: {e.strerror}; expected "
-                                 "a readable TOML file") from None
-        except UnicodeDecodeError:
-            raise ParameterError(f"{path.name}: not UTF-8 text; expected a TOML file") from None
+            data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
-            raise ParameterError(f"{path.name}: not valid TOML: {e}") from None
+            raise ParameterError(f"species: {path.name}: not valid TOML: {e}",
+                                 field="species") from None
+        except RecursionError:  # tomllib recurses once per level of nesting
+            raise ParameterError(f"species: {path.name}: not usable: nested too deeply for "
+                                 "TOML's parser; expected a file of sections and keys",
+                                 field="species") from None
         return Insect.from_dict(data, source=str(path))
 
     @staticmethod
@@ -270,36 +302,44 @@ class Insect:
         """where: how error messages name the origin (default: the file name)."""
         if where is None:
             where = Path(source).name if source else "preset"
+        if not isinstance(data, dict):
+            raise ParameterError(f"{where}: {_shown(data)}; expected a dictionary of sections "
+                                 "(what a TOML file holds)", field=None)
         meta = data.get("meta", {})
         if not isinstance(meta, dict):
-            raise ParameterError(f"{where}: meta = {meta!r}; expected a section [meta] with "
-                                 "name and description")
+            raise ParameterError(f"{where}: meta = {_shown(meta)}; expected a section [meta] "
+                                 "with name and description", field="meta")
+        for key in ("name", "description"):
+            if key in meta and not isinstance(meta[key], str):
+                raise ParameterError(f"{where}: meta.{key} = {_shown(meta[key])}; expected a "
+                                     "string", field=f"meta.{key}")
         for section in data:
             if section != "meta" and section not in _SECTIONS:
                 raise ParameterError(
-                    f"{where}: unknown section [{section}]; expected one of "
-                    f"{', '.join(('meta',) + _SECTIONS)}"
+                    f"{where}: unknown section [{_shown(section)[1:-1]}]; expected one of "
+                    f"{', '.join(('meta',) + _SECTIONS)}", field=str(section)
                 )
         parts = {}
         for section in _SECTIONS:
             table = data.get(section)
             if table is None:
-                raise ParameterError(f"{where}: missing section [{section}]")
+                raise ParameterError(f"{where}: missing section [{section}]", field=section)
             if not isinstance(table, dict):
-                raise ParameterError(f"{where}: {section} = {table!r}; expected a section "
-                                     f"[{section}] of keys")
+                raise ParameterError(f"{where}: {section} = {_shown(table)}; expected a section "
+                                     f"[{section}] of keys", field=section)
             fields = [f for f in _SCHEMA if f.section == section]
             known = {f.key for f in fields}
             for key in table:
                 if key not in known:
                     raise ParameterError(
-                        f"{where}: unknown key {section}.{key}; expected one of "
-                        f"{', '.join(sorted(known))}"
+                        f"{where}: unknown key {section}.{_shown(key)[1:-1]}; expected one of "
+                        f"{', '.join(sorted(known))}", field=f"{section}.{key}"
                     )
             values = {}
             for f in fields:
                 if f.key not in table:
-                    raise ParameterError(f"{where}: missing {section}.{f.key} ({_expected(f)})")
+                    raise ParameterError(f"{where}: missing {section}.{f.key} ({_expected(f)})",
+                                         field=f"{section}.{f.key}")
                 values[f.attr] = _convert(f, table[f.key], where)
             parts[section] = _CLASSES[section](**values)
         insect = Insect(
@@ -313,13 +353,15 @@ class Insect:
         return insect
 
     def replace(self, dotted: str, value) -> Insect:
-        """A copy with one TOML key changed, e.g. replace('wing.length_mm', 12.0)."""
-        section, _, key = dotted.partition(".")
+        """A copy with one TOML key changed, e.g. replace('wing.length_mm', 12.0). value may be
+        any real number (NumPy's included), a list, tuple or array of 3 for a vector."""
+        section, _, key = str(dotted).partition(".")
         if (section, key) not in _BY_KEY:
             keys = ", ".join(f"{f.section}.{f.key}" for f in _SCHEMA)
-            raise ParameterError(f"--set: unknown parameter {dotted!r}; expected one of {keys}")
+            raise ParameterError(f"unknown parameter {_shown(dotted)}; expected one of {keys}",
+                                 field=str(dotted))
         data = {s: dict(t) for s, t in self.raw.items()}
-        data.setdefault(section, {})[key] = value
+        data.setdefault(section, {})[key] = _plain(value)
         return Insect.from_dict(data, source=self.source, where=f"{self.name} with {dotted}")
 
     def to_dict(self) -> dict:
@@ -337,6 +379,75 @@ def list_presets() -> list[str]:
     return sorted(p.stem for p in SPECIES_DIR.glob("*.toml"))
 
 
+def _read_text(path: Path) -> str:
+    """The text of a species file, read only if it is a regular file of at most
+    MAX_FILE_BYTES: a directory, a FIFO (which would wait for a writer forever), a device
+    (/dev/zero never ends) or a socket is refused before it is opened for reading."""
+    name = str(path)
+
+    def refuse(what: str):
+        return ParameterError(f"species: {_shown(name, 300)} {what}; expected a TOML file",
+                              field="species")
+
+    try:
+        st = os.stat(path)  # follows symlinks; a loop is ELOOP
+    except FileNotFoundError:
+        raise ParameterError(f"species: file {_shown(name, 300)} not found", field="species") \
+            from None
+    except OSError as e:
+        raise refuse(f"cannot be read ({e.strerror or e})") from None
+    kinds = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
+             (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+             (stat.S_ISSOCK, "a socket"))
+    for test, kind in kinds:
+        if test(st.st_mode):
+            raise refuse(f"is {kind}, not a regular file")
+    if not stat.S_ISREG(st.st_mode):
+        raise refuse("is not a regular file")
+    if st.st_size > MAX_FILE_BYTES:
+        raise refuse(f"is {st.st_size} bytes, larger than a preset file can be "
+                     f"({MAX_FILE_BYTES} bytes)")
+    try:
+        # O_NONBLOCK: should the path have become a FIFO since the stat, open does not wait
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as e:
+        raise refuse(f"cannot be read ({e.strerror or e})") from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise refuse("is not a regular file")
+        chunks, size = [], 0
+        while size <= MAX_FILE_BYTES:  # files of /proc report size 0: count what is read
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    except OSError as e:
+        raise refuse(f"cannot be read ({e.strerror or e})") from None
+    finally:
+        os.close(fd)
+    if size > MAX_FILE_BYTES:
+        raise refuse(f"is larger than a preset file can be ({MAX_FILE_BYTES} bytes)")
+    raw = b"".join(chunks)
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise refuse(f"is not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start}, "
+                     "a binary file?)") from None
+
+
+def _plain(value):
+    """NumPy scalars and arrays as the Python numbers and lists that a TOML file holds."""
+    if isinstance(value, bool | str):
+        return value
+    tolist = getattr(value, "tolist", None)  # np.generic and np.ndarray
+    if callable(tolist) and type(value).__module__ == "numpy":
+        return tolist()
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
 def schema() -> tuple[Field, ...]:
     return _SCHEMA
 
@@ -351,25 +462,35 @@ def _expected(f: Field) -> str:
 
 
 def _convert(f: Field, value, where: str):
-    name = f"{where}: {f.section}.{f.key} = {value!r}"
+    dotted = f"{f.section}.{f.key}"
+    name = f"{where}: {dotted} = {_shown(_plain(value))}"
+
+    def refuse(what: str):
+        return ParameterError(f"{name} {what}; {_expected(f)}", field=dotted)
+
     if f.kind == "bool":
         if not isinstance(value, bool):
-            raise ParameterError(f"{name} is not usable; {_expected(f)}")
+            raise refuse("is not usable")
         return value
     if f.kind == "choice":
-        if value not in f.choices:
-            raise ParameterError(f"{name} is not usable; {_expected(f)}")
+        if not isinstance(value, str) or value not in f.choices:
+            raise refuse("is not usable")
         return value
+    value = _plain(value)
     items = value if f.size > 1 else [value]
     if f.size > 1 and (not isinstance(value, list | tuple) or len(value) != f.size):
-        raise ParameterError(f"{name} is not usable; {_expected(f)}")
+        raise refuse("is not usable")
     out = []
     for x in items:
-        if isinstance(x, bool) or not isinstance(x, int | float):
-            raise ParameterError(f"{name} is not a number; {_expected(f)}")
+        if isinstance(x, bool) or not isinstance(x, numbers.Real):
+            raise refuse("is not a number")
+        try:  # an integer of 400 digits has no float
+            x = float(x)
+        except OverflowError:
+            raise refuse("is out of range") from None
         if not math.isfinite(x) or not (f.lo <= x <= f.hi):
-            raise ParameterError(f"{name} is out of range; {_expected(f)}")
-        out.append(float(x) * f.scale)
+            raise refuse("is out of range")
+        out.append(x * f.scale)
     return tuple(out) if f.size > 1 else out[0]
 
 
@@ -379,33 +500,31 @@ def _check_consistency(ins: Insect, where: str) -> None:
     if w.chord_max < w.chord_mean:
         raise ParameterError(
             f"{where}: wing.chord_max_mm = {w.chord_max / _MM:g} is below the mean chord "
-            f"area/length = {w.chord_mean / _MM:g} mm; expected chord_max_mm >= area_mm2/length_mm"
-        )
+            f"area/length = {w.chord_mean / _MM:g} mm; expected chord_max_mm >= area_mm2/length_mm",
+            field="wing.chord_max_mm")
     if w.chord_max > w.length:
         raise ParameterError(
             f"{where}: wing.chord_max_mm = {w.chord_max / _MM:g} exceeds the wing length "
-            f"{w.length / _MM:g} mm; expected a wing longer than it is wide"
-        )
+            f"{w.length / _MM:g} mm; expected a wing longer than it is wide",
+            field="wing.chord_max_mm")
     Ixx, Iyy, Izz = ins.body.inertia
     for a, b, c, n in ((Ixx, Iyy, Izz, "Ixx"), (Iyy, Izz, Ixx, "Iyy"), (Izz, Ixx, Iyy, "Izz")):
         if a > b + c:
             raise ParameterError(
                 f"{where}: body.inertia_mg_mm2 = {[i / (_MG * _MM**2) for i in ins.body.inertia]}"
                 f" violates the triangle inequality ({n} > sum of the other two); expected "
-                "principal moments of a real rigid body"
-            )
+                "principal moments of a real rigid body", field="body.inertia_mg_mm2")
     k = ins.kinematics
     if k.stroke_amplitude / 2 + abs(k.stroke_offset) > ins.limits.stroke_max:
         raise ParameterError(
             f"{where}: kinematics.stroke_amplitude_deg/2 + |stroke_offset_deg| = "
             f"{(k.stroke_amplitude / 2 + abs(k.stroke_offset)) / DEG:g} exceeds "
             f"limits.stroke_max_deg = {ins.limits.stroke_max / DEG:g}; expected a nominal stroke "
-            "inside the mechanical range"
-        )
+            "inside the mechanical range", field="kinematics.stroke_amplitude_deg")
     try:
         require_realisable_thorax(ins)
     except ParameterError as e:
-        raise ParameterError(f"{where}: {e}") from None
+        raise ParameterError(f"{where}: {e}", field=e.field) from None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -429,7 +548,8 @@ class ThoraxDesign:
 def damping_for_peak(Q: float) -> tuple[float, float]:
     """(zeta, w_n / w_peak) of a second-order system whose peak is Q times its static gain."""
     if Q <= 1.0:
-        raise ParameterError(f"actuator.quality_factor = {Q} has no resonant peak; expected > 1")
+        raise ParameterError(f"actuator.quality_factor = {Q} has no resonant peak; expected > 1",
+                             field="actuator.quality_factor")
     zeta = math.sqrt((1.0 - math.sqrt(1.0 - 1.0 / Q**2)) / 2.0)
     return zeta, 1.0 / math.sqrt(1.0 - 2.0 * zeta**2)
 
@@ -468,5 +588,4 @@ def require_realisable_thorax(ins: Insect, design: ThoraxDesign | None = None) -
         f"{math.degrees(act.stroke_reach):g} cannot be met: the aerodynamic damping alone "
         f"({b_aero:.3g} N m s) exceeds the total damping {b:.3g} N m s that Q allows; "
         f"expected stroke_reach_deg below {reach_max:.1f} for this wing, or a larger "
-        "quality_factor"
-    )
+        "quality_factor", field="actuator.stroke_reach_deg")

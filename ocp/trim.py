@@ -243,6 +243,11 @@ def periodic_orbit(insect: vs.Insect, trim: TrimResult, steps_per_beat: int = 40
         history.append(float(np.max(np.abs(r))))
         if history[-1] < tol:
             break
+        if not (np.isfinite(r).all() and np.isfinite(J).all()):
+            # the flow left the model's domain (a vehicle far from hover, e.g. a 0.01 mg body
+            # on blowfly wings): no orbit here, and LAPACK must not be handed NaN
+            history[-1] = float("inf")
+            break
         # weighted minimum-norm step: the initial state is cheap to move, the kinematics not
         w_k = w_k - D * np.linalg.lstsq(J * D, r.ravel(), rcond=None)[0]
     res = F(w_k)[2].full().ravel()
@@ -250,6 +255,10 @@ def periodic_orbit(insect: vs.Insect, trim: TrimResult, steps_per_beat: int = 40
     x0v = np.zeros(model.nx)
     x0v[free] = w_k[:len(free)]
     residual = float(np.max(np.abs(res)))
+    if not np.isfinite(history[-1]):
+        raise TrimError(f"{insect.name}: the periodic hover orbit did not converge: a wingbeat "
+                        "of the full model from the Newton iterate left the model's domain "
+                        f"(non-finite state) after {len(history)} Newton steps")
     if not np.isfinite(residual) or history[-1] > 1e-6:
         raise TrimError(f"{insect.name}: the periodic hover orbit did not converge: scaled "
                         f"periodicity gap {history[-1]:.3g} after {len(history)} Newton steps")

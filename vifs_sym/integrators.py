@@ -41,6 +41,72 @@ TABLEAUS = {
 }
 
 
+class RunTooLarge(MemoryError):
+    """A run whose result arrays would not fit in the memory there is; raised before any is
+    allocated (numpy's lazy allocation would otherwise take the pages as the run writes them,
+    until the machine swaps or the process is killed). need, available: bytes; fit: the most
+    wingbeats that would fit."""
+
+    def __init__(self, message: str, need: int, available: int, fit: int):
+        super().__init__(message)
+        self.need, self.available, self.fit = need, available, fit
+
+
+def memory_available() -> int | None:
+    """Bytes of memory that can be had now without swapping (Linux MemAvailable), capped by a
+    container's cgroup limit and by the address-space limit (ulimit -v) where those are set;
+    None where none of that can be told."""
+    def number(path: str) -> int | None:
+        try:
+            with open(path, encoding="ascii") as f:
+                return int(f.read().split()[0])
+        except (OSError, ValueError, IndexError):  # absent, or "max"
+            return None
+
+    found = []
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    found.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    for limit, usage in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                         ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
+                          "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        lim, used = number(limit), number(usage)
+        if lim is not None and used is not None and lim < 1 << 60:  # v1's "unlimited" is ~2^63
+            found.append(max(lim - used, 0))
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        pages = number("/proc/self/statm")
+        if soft != resource.RLIM_INFINITY and pages is not None:
+            found.append(max(soft - pages * os.sysconf("SC_PAGE_SIZE"), 0))
+    except (ImportError, OSError, ValueError):
+        pass
+    return min(found) if found else None
+
+
+# The wingbeat Function holds every step: building it takes ~18 kB and ~80 us per step (the
+# blowfly at 100000 steps: 1.8 GB and 8 s before the first step is taken), while its wingbeat
+# is converged to ~6e-8 (m/s, rad/s) by 1280 steps: past this bound a run only costs more.
+MAX_STEPS_PER_BEAT = 10000
+
+# A run's arrays may take this share of the memory available: the rest is for the model, the
+# plots and the files written from them, and for whatever else the machine runs.
+MEMORY_SHARE = 0.5
+
+
+def format_bytes(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if abs(n) < 1000 or unit == "TB":
+            return f"{n:.3g} {unit}" if unit != "B" else f"{int(n)} B"
+        n /= 1000
+    return f"{n:.3g} TB"
+
+
 class SimulationError(RuntimeError):
     """A simulation left the model's domain (non-finite state, Euler singularity).
 
@@ -220,6 +286,8 @@ class Simulator:
     outputs=False records only the states (the model outputs y are not evaluated), which is
     what a closed loop that needs only the state wants; runs are then about a third faster."""
 
+    MAX_STEPS_PER_BEAT = MAX_STEPS_PER_BEAT
+
     # A checked run looks for divergence every CHECK_BEATS wingbeats: at most that many
     # wingbeats of garbage are integrated, and the check costs ~0.5 us per wingbeat, 1-3 % of
     # the blowfly's (benchmarks/simulate.py).
@@ -229,6 +297,9 @@ class Simulator:
                  compiled: bool = True, outputs: bool = True):
         if steps_per_beat < 1:
             raise ValueError(f"steps_per_beat = {steps_per_beat}; expected >= 1")
+        if steps_per_beat > self.MAX_STEPS_PER_BEAT:
+            raise ValueError(f"steps_per_beat = {steps_per_beat}; expected at most "
+                             f"{self.MAX_STEPS_PER_BEAT} (the wingbeat is built with every step)")
         self.model = model
         self.steps_per_beat = steps_per_beat
         self.method = method
@@ -323,6 +394,14 @@ class Simulator:
     # ------------------------------------------------------------------------------------------
     # whole runs
 
+    @staticmethod
+    def run_bytes(model, n_beats: int, steps_per_beat: int, outputs: bool = True) -> int:
+        """The bytes of the arrays that run(n_beats) fills: times, states at every step
+        boundary and (outputs=True) the outputs at every step."""
+        n = int(n_beats) * int(steps_per_beat)
+        ny = model.output.size if outputs else 0
+        return 8 * ((n + 1) * (model.nx + 1) + n * ny)
+
     def run(self, n_beats: int, x0=None, u=None, p=None, t0: float = 0.0,
             check: bool = True) -> SimResult:
         """Simulate n_beats wingbeats. u: one input vector (held), one per wingbeat
@@ -334,6 +413,7 @@ class Simulator:
         m, S = self.model, self.steps_per_beat
         if n_beats < 1:
             raise ValueError(f"n_beats = {n_beats}; expected >= 1")
+        require_run_fits(m, n_beats, S, self.outputs)
         x0 = m.x0 if x0 is None else np.asarray(x0, dtype=float).ravel()
         p = m.p0 if p is None else np.asarray(p, dtype=float).ravel()
         u = m.u0 if u is None else np.asarray(u, dtype=float)
@@ -392,6 +472,24 @@ class Simulator:
                          steps_per_beat=self.steps_per_beat, frequency=frequency)
 
 
+def require_run_fits(model, n_beats: int, steps_per_beat: int, outputs: bool = True) -> None:
+    """RunTooLarge where Simulator.run's arrays for n_beats wingbeats would take more than
+    MEMORY_SHARE of the memory available, saying what they need and how many wingbeats fit."""
+    need = Simulator.run_bytes(model, n_beats, steps_per_beat, outputs)
+    if need <= 1 << 26:  # 64 MB fits anywhere this runs: no look at /proc per short run
+        return
+    have = memory_available()
+    if have is None or need <= MEMORY_SHARE * have:
+        return
+    per_beat = (Simulator.run_bytes(model, 2, steps_per_beat, outputs)
+                - Simulator.run_bytes(model, 1, steps_per_beat, outputs))
+    fit = int(MEMORY_SHARE * have // per_beat)
+    raise RunTooLarge(
+        f"{n_beats} wingbeats of {steps_per_beat} steps need {format_bytes(need)} for the "
+        f"states and outputs, more than {MEMORY_SHARE:.0%} of the {format_bytes(have)} of "
+        f"memory available; at most {fit} wingbeats fit", need, have, fit)
+
+
 def _read_only(a: np.ndarray) -> np.ndarray:
     view = a.view()
     view.flags.writeable = False
@@ -440,8 +538,12 @@ def _raise_diverged(res: SimResult, k: int, n_steps: int) -> None:
     what = ("the state became non-finite" if not np.all(np.isfinite(res.x[k]))
             else f"pitch reached {np.degrees(pitch):.1f} deg, where ZYX Euler angles are "
                  "singular")
-    shown = ", ".join(f"{n}={last[n]:.3g}" for n in
-                      ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz"))
+    # in the units a person reads them in, each group with its unit (the state itself is SI)
+    groups = ((("x", "y", "z"), 1e3, "mm"), (("roll", "pitch", "yaw"), 180 / math.pi, "deg"),
+              (("vx", "vy", "vz"), 1.0, "m/s (body frame)"),
+              (("wx", "wy", "wz"), 1.0, "rad/s (body frame)"))
+    shown = ", ".join(" ".join(f"{n}={last[n] * k_:.3g}" for n in names if n in last) + f" {u}"
+                      for names, k_, u in groups if any(n in last for n in names))
     reached = replace(res, t=res.t[:k + 1].copy(), x=res.x[:k + 1].copy(),
                       y=res.y[:k].copy(), meta={**res.meta, "diverged_at_step": k})
     raise SimulationError(

@@ -32,6 +32,7 @@ Exit codes:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import difflib
 import math
 import os
@@ -45,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from vifs_sym import FlightModel, Insect, ParameterError, list_presets
-from vifs_sym.integrators import SimulationError, Simulator
+from vifs_sym.integrators import MAX_STEPS_PER_BEAT, SimulationError, Simulator
 from vifs_sym.params import schema
 
 from . import forces as fz
@@ -87,7 +88,18 @@ def parse_set(text: str) -> tuple[str, object]:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw
+    except RecursionError:  # tomllib recurses once per level of [[[...]]]
+        raise argparse.ArgumentTypeError(
+            f"{key} = {_cut(raw)} is nested too deeply; expected a number, true/false, "
+            "a list of 3 numbers or a name") from None
     return key, value
+
+
+def _cut(text: str, limit: int = 40) -> str:
+    """A user's text as shown in a message: whole up to `limit` characters, else its start and
+    its length (a 400-digit number stays one readable line)."""
+    text = str(text)
+    return text if len(text) <= limit else f"{text[:limit - 3]}... ({len(text)} characters)"
 
 
 def _check_key(key: str) -> None:
@@ -315,6 +327,7 @@ def cmd_simulate(args) -> int:
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
     model = FlightModel(ins, drive="prescribed", sensors=sensors)
+    _check_run_size(model, args.beats, args.steps_per_beat)  # before the compile
     sim = Simulator(model, steps_per_beat=args.steps_per_beat, compiled=not args.no_compile)
     x0 = model.state.set(model.x0.copy(), "z", args.height)
     for s in sensors:  # filters start adapted to what they see at the start, where they can
@@ -322,35 +335,94 @@ def cmd_simulate(args) -> int:
             model.state.set(x0, s.name, s.adapted_state(
                 model.environment, model.state.get(x0, "position"),
                 model.state.get(x0, "attitude")))
-    result = sim.run(args.beats, x0=x0)  # raises SimulationError where the run diverges
-    if args.noise_seed is not None:
-        from vifs_sym.sensors.base import add_measurement_noise
-
-        result.y = add_measurement_noise(result, sensors, seed=args.noise_seed)
+    try:
+        result = sim.run(args.beats, x0=x0)
+    except SimulationError as e:  # the run up to the divergence is written, to look at the tumble
+        if out is None or e.result is None:
+            raise
+        result = _with_noise(e.result, sensors, args.noise_seed)
+        record = {"diverged": str(e), "diverged_at_s": float(result.t[-1]),
+                  "source": ins.source, "set": _settings(args.set)}
+        S = result.steps_per_beat
+        if result.y.shape[0] >= S:  # at least one whole wingbeat to summarise
+            record = {**fz.run_summary(_whole_beats(result), ins, compiled=sim.compiled)
+                      .to_dict(), **record}
+        written = _write_simulation(out, result, ins, sensors, record)
+        raise SimulationError(f"{e}; the run up to there is in "
+                              + ", ".join(str(p) for p in written), e.result) from None
+    result = _with_noise(result, sensors, args.noise_seed)
     summary = fz.run_summary(result, ins, compiled=sim.compiled)
     record = {**summary.to_dict(), "source": ins.source, "set": _settings(args.set)}
-    written = []
-    if out is not None:
-        from . import plots  # matplotlib only when plots are wanted
-
-        written.append(save_figure(out / "wingbeat.png", plots.wingbeat_figure(result, ins.name),
-                                   dpi=120))
-        written.append(save_figure(out / "trajectory.png",
-                                   plots.trajectory_figure(result, ins.name), dpi=120))
-        if sensors:
-            written.append(save_figure(out / "sensors.png", plots.sensors_figure(
-                result, ins.name, sensors), dpi=120))
-        written.append(save_npz(
-            out / "simulation.npz", t=result.t, x=result.x, y=result.y,
-            state_names=np.array(result.state.names), output_names=np.array(result.output.names),
-            steps_per_beat=np.array(result.steps_per_beat), frequency_Hz=np.array(result.frequency),
-        ))
-        written.append(write_json(out / "summary.json", record))
+    written = [] if out is None else _write_simulation(out, result, ins, sensors, record)
     text = format_run(summary)
     if written:
         text += "\n\nwrote " + ", ".join(str(p) for p in written)
     _emit(args, record, text)
     return EXIT_OK
+
+
+def _check_run_size(model, beats: int, steps_per_beat: int) -> None:
+    """--beats and --steps-per-beat whose arrays would not fit in memory, refused up front
+    with what they would need (Simulator.run checks the same, after the compile)."""
+    from vifs_sym.integrators import (
+        MEMORY_SHARE,
+        RunTooLarge,
+        format_bytes,
+        require_run_fits,
+    )
+
+    try:
+        require_run_fits(model, beats, steps_per_beat)
+    except RunTooLarge as e:
+        raise UsageError(
+            f"--beats {beats} with --steps-per-beat {steps_per_beat}: the run's states and "
+            f"outputs would need {format_bytes(e.need)}, more than {MEMORY_SHARE:.0%} of the "
+            f"{format_bytes(e.available)} of memory available; expected --beats <= {e.fit} "
+            "(or fewer steps per wingbeat)") from None
+
+
+def _with_noise(result, sensors, seed):
+    if seed is None:
+        return result
+    from vifs_sym.sensors.base import add_measurement_noise
+
+    result.y = add_measurement_noise(result, sensors, seed=seed)
+    return result
+
+
+def _whole_beats(result):
+    """The run cut to its whole wingbeats (a diverged run ends inside one): what the
+    per-wingbeat figures and summaries read."""
+    from dataclasses import replace
+
+    S = result.steps_per_beat
+    n = result.y.shape[0] // S * S
+    return replace(result, t=result.t[:n + 1], x=result.x[:n + 1], y=result.y[:n])
+
+
+def _write_simulation(out: Path, result, ins, sensors, record: dict) -> list:
+    """The plots, simulation.npz and summary.json of a run (of a diverged one: up to and
+    including its first step outside the model's domain; the wingbeat and sensor figures over
+    its whole wingbeats)."""
+    from . import plots  # matplotlib only when plots are wanted
+
+    beats = _whole_beats(result)
+    written = []
+    if beats.y.shape[0]:
+        written.append(save_figure(out / "wingbeat.png", plots.wingbeat_figure(beats, ins.name),
+                                   dpi=120))
+    written.append(save_figure(out / "trajectory.png",
+                               plots.trajectory_figure(result, ins.name), dpi=120))
+    if sensors and beats.y.shape[0]:
+        written.append(save_figure(out / "sensors.png", plots.sensors_figure(
+            beats, ins.name, sensors), dpi=120))
+    written.append(save_npz(
+        out / "simulation.npz", t=result.t, x=result.x, y=result.y,
+        state_names=np.array(result.state.names), output_names=np.array(result.output.names),
+        steps_per_beat=np.array(result.steps_per_beat), frequency_Hz=np.array(result.frequency),
+    ))
+    written.append(write_json(out / "summary.json", record))
+    return written
 
 
 def format_trim(t) -> str:
@@ -751,14 +823,21 @@ def _out_dir(path):
 # Parser
 
 
-def _positive_int(minimum: int):
+def _positive_int(minimum: int, maximum: int | None = None, why: str = ""):
+    """argparse type: an integer in [minimum, maximum]; `why` says what the upper bound
+    protects (time or memory), in the message that refuses a larger one."""
     def parse(text: str) -> int:
         try:
             n = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        except ValueError:  # also an integer of more than 4300 digits
+            raise argparse.ArgumentTypeError(f"{_cut(text)!r} is not an integer") from None
         if n < minimum:
-            raise argparse.ArgumentTypeError(f"{n} is too small; expected an integer >= {minimum}")
+            raise argparse.ArgumentTypeError(
+                f"{_cut(n)} is too small; expected an integer >= {minimum}")
+        if maximum is not None and n > maximum:
+            raise argparse.ArgumentTypeError(
+                f"{_cut(n)} is too large; expected an integer from {minimum} to {maximum}"
+                + (f" ({why})" if why else ""))
         return n
     parse.__name__ = "integer"
     return parse
@@ -770,10 +849,10 @@ def _number(accept, expected: str):
         try:
             x = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number; expected {expected}") \
-                from None
+            raise argparse.ArgumentTypeError(f"{_cut(text)!r} is not a number; expected "
+                                             f"{expected}") from None
         if not (math.isfinite(x) and accept(x)):
-            raise argparse.ArgumentTypeError(f"{text} is not usable; expected {expected}")
+            raise argparse.ArgumentTypeError(f"{_cut(text)} is not usable; expected {expected}")
         return x
     parse.__name__ = "number"
     return parse
@@ -782,11 +861,29 @@ def _number(accept, expected: str):
 _positive = _number(lambda x: x > 0, "a finite number > 0")
 
 
+# Upper bounds of the size options, each with what it protects. Measured on the 2-core
+# development machine (blowfly): a trim costs ~35 ms and ~0.7 MB per quadrature phase (768
+# phases: 27 s, 0.6 GB); the periodic orbit ~35 ms and ~3 MB per RK4 step (640 steps: 22 s,
+# 2 GB); the forces quadrature ~3.5 kB per phase and is converged to 1e-12 at 4096 phases.
+MAX_FORCE_PHASES = 65536
+MAX_TRIM_PHASES = 1024
+MAX_ORBIT_STEPS = 640
+# the horizon that the minimum-time maneuver search goes up to (ocp.maneuver_search's n_max)
+MAX_MANEUVER_BEATS = 400
+MAX_WINGBEAT_INTERVALS = 200
+
+
 def _trim_options(p) -> None:
-    p.add_argument("--phases", type=_positive_int(4), default=48, metavar="N",
-                   help="quadrature phases per wingbeat of the averaged model (default 48)")
-    p.add_argument("--steps-per-beat", type=_positive_int(4), default=40, metavar="N",
-                   help="RK4 steps per wingbeat of the full periodic orbit (default 40)")
+    p.add_argument("--phases", default=48, metavar="N", type=_positive_int(
+        4, MAX_TRIM_PHASES, "the trim's time and memory grow with the phases, ~35 ms and 0.7 MB "
+                            "each; the default 48 resolves the wingbeat mean"),
+                   help="quadrature phases per wingbeat of the averaged model (default 48, at "
+                        f"most {MAX_TRIM_PHASES})")
+    p.add_argument("--steps-per-beat", default=40, metavar="N", type=_positive_int(
+        4, MAX_ORBIT_STEPS, "the periodic orbit's Newton Jacobian grows with the steps, ~3 MB "
+                            "each"),
+                   help="RK4 steps per wingbeat of the full periodic orbit (default 40, at most "
+                        f"{MAX_ORBIT_STEPS})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -840,8 +937,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "actuator input torques; the mean vertical force over the weight; and "
                     "whether the peak actuator input and the peak aerodynamic stroke-hinge "
                     "torque are inside the actuator's torque limit. Table units: mN, uN m, mW.")
-    p.add_argument("--phases", type=_positive_int(2), default=256, metavar="N",
-                   help="phases per wingbeat in the quadrature (default 256)")
+    p.add_argument("--phases", default=256, metavar="N", type=_positive_int(
+        2, MAX_FORCE_PHASES, "past a few thousand phases the means change at round-off only, "
+                             "and each phase takes ~3.5 kB"),
+                   help=f"phases per wingbeat in the quadrature (default 256, at most "
+                        f"{MAX_FORCE_PHASES})")
     p.set_defaults(func=cmd_forces)
 
     p = sub.add_parser(
@@ -854,9 +954,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "reaches pitch +-90 deg (where Euler angles are singular) stops with exit "
                     "code 3.")
     p.add_argument("--beats", type=_positive_int(1), default=10, metavar="N",
-                   help="number of wingbeats (default 10)")
-    p.add_argument("--steps-per-beat", type=_positive_int(1), default=40, metavar="N",
-                   help="integrator steps per wingbeat (default 40)")
+                   help="number of wingbeats (default 10; a run whose states and outputs would "
+                        "take more than half the memory available is refused up front)")
+    p.add_argument("--steps-per-beat", default=40, metavar="N", type=_positive_int(
+        1, MAX_STEPS_PER_BEAT, "the wingbeat is built with every step, ~18 kB each, and is "
+                               "converged long before"),
+                   help=f"integrator steps per wingbeat (default 40, at most "
+                        f"{MAX_STEPS_PER_BEAT})")
     p.add_argument("--no-compile", action="store_true",
                    help="run in CasADi's virtual machine instead of compiled C (same numbers, "
                         "slower, no C compiler needed)")
@@ -938,8 +1042,11 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=["positive_power", "aero_power", "input_energy"],
                    help="mean positive actuator power (smoothed; default), mean aerodynamic "
                         "power, or input energy")
-    p.add_argument("--intervals", type=_positive_int(4), default=40, metavar="N",
-                   help="collocation intervals over the wingbeat (default 40)")
+    p.add_argument("--intervals", default=40, metavar="N", type=_positive_int(
+        4, MAX_WINGBEAT_INTERVALS, "the study solves at N and refines at 2N intervals: "
+                                   "160 take ~80 s, and the time grows faster than N"),
+                   help="collocation intervals over the wingbeat (default 40, at most "
+                        f"{MAX_WINGBEAT_INTERVALS})")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plot and JSON here")
     p.set_defaults(func=cmd_wingbeat)
 
@@ -963,8 +1070,11 @@ def build_parser() -> argparse.ArgumentParser:
                                                   "for hop and climb)"),
                    help="the turn in deg (yaw) or the distance in mm (hop, climb); negative "
                         "for the other way")
-    p.add_argument("--beats", type=_positive_int(1), default=None, metavar="N",
-                   help="fly it in N wingbeats at minimum effort instead of minimum time")
+    p.add_argument("--beats", default=None, metavar="N", type=_positive_int(
+        1, MAX_MANEUVER_BEATS, "the horizon the minimum-time search goes up to; the NLP grows "
+                               "with every wingbeat"),
+                   help="fly it in N wingbeats at minimum effort instead of minimum time (at "
+                        f"most {MAX_MANEUVER_BEATS})")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plot and JSON here")
     p.set_defaults(func=cmd_maneuver)
 
@@ -1043,6 +1153,54 @@ def _error(message: str, code: int, debug: bool, label: str = "error") -> int:
     return code
 
 
+@contextlib.contextmanager
+def _stdout_only_for_python():
+    """File descriptor 1 points at stderr while the block runs, and Python's sys.stdout at the
+    real stdout: --json promises one JSON document on stdout, and C libraries (LAPACK's
+    "On entry to DLASCL", a solver's banner) write to fd 1 directly. C's buffered stdout is
+    flushed before fd 1 is given back, so that what it holds goes to stderr too."""
+    sys.stdout.flush()
+    try:
+        own = sys.stdout.fileno() == 1  # not under a test's capture, which has its own stream
+    except (AttributeError, ValueError, OSError):
+        own = False
+    try:
+        saved = os.dup(1)
+    except OSError:  # no fd 1 at all: nothing to guard
+        yield
+        return
+    python_stdout = sys.stdout
+    if own:
+        sys.stdout = os.fdopen(os.dup(saved), "w", encoding=python_stdout.encoding,
+                               errors=python_stdout.errors, newline=None)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        _flush_c_stdio()
+        try:
+            if own:
+                sys.stdout.flush()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+            if own:
+                try:
+                    sys.stdout.close()
+                except OSError:
+                    pass
+                sys.stdout = python_stdout
+
+
+def _flush_c_stdio() -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # no C library to be had (not Linux or macOS)
+        pass
+
+
 def _main(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
@@ -1056,6 +1214,9 @@ def _main(argv: list[str] | None) -> int:
         if args.command is None:
             parser.print_help(sys.stderr)
             return EXIT_USAGE
+        if args.json:
+            with _stdout_only_for_python():
+                return args.func(args)
         return args.func(args)
     except SystemExit as e:  # --help and --version
         return e.code if isinstance(e.code, int) else EXIT_OK

@@ -743,6 +743,7 @@ def cmd_fly(args) -> int:
 
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
+    _check_flight_size(ins, args.duration, Scenario.steps_per_beat)
     sc = Scenario(controller=args.controller, design=args.design, feedback=args.feedback,
                   duration=args.duration, start=_start(args.start), seed=args.seed,
                   gust=None if args.gust is None else _gust(args.gust),
@@ -794,6 +795,27 @@ def cmd_fly(args) -> int:
         print(f"{PROG}: error: {r.diverged}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
+
+
+# What a closed-loop flight keeps per integrator step, generously: the plant's state (body,
+# wings, sensor filters), the commanded and applied torques and their fine-grained copies.
+_FLIGHT_STEP_BYTES = 96 * 8
+
+
+def _check_flight_size(ins, duration: float, steps_per_beat: int) -> None:
+    """--duration whose flight would not fit in memory, refused before the design's work."""
+    from vifs_sym.integrators import MEMORY_SHARE, format_bytes, memory_available
+
+    f = ins.kinematics.frequency
+    beats = math.ceil(duration * f)
+    need = beats * steps_per_beat * _FLIGHT_STEP_BYTES
+    have = memory_available()
+    if have is not None and need > MEMORY_SHARE * have:
+        most = MEMORY_SHARE * have / (f * steps_per_beat * _FLIGHT_STEP_BYTES)
+        raise UsageError(f"--duration {duration:g}: {beats} wingbeats at {f:g} Hz would keep "
+                         f"~{format_bytes(need)}, more than {MEMORY_SHARE:.0%} of the "
+                         f"{format_bytes(have)} of memory available; expected --duration <= "
+                         f"{most:.4g} s")
 
 
 def _sensors(spec: str) -> list:
@@ -1015,8 +1037,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "(~15 s); --guided flies a kinematic guided body instead (constant speed, "
                     "level attitude, first-order climb rate). Exit code 3 if it hits the "
                     "ground.")
-    p.add_argument("--speed", type=_positive, default=0.5, metavar="M_S",
-                   help="forward speed in m/s (default 0.5)")
+    p.add_argument("--speed", default=0.5, metavar="M_S", type=_number(
+        lambda x: 0.05 <= x <= 10.0,
+        "a speed from 0.05 to 10 m/s: the two-threshold rule is calibrated on the optic flow "
+        "at this speed, and below ~0.02 m/s the default texture's flow no longer falls with "
+        "height; 10 m/s is past any insect's top speed"),
+                   help="forward speed in m/s (default 0.5; 0.05 to 10)")
     p.add_argument("--height", type=_positive, default=0.10, metavar="M",
                    help="starting height in m (default 0.10)")
     p.add_argument("--guided", action="store_true",

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -250,6 +251,25 @@ def test_diverged_simulation_exits_3_with_one_line(capsys):
     ("maneuver", "--kind", "roll"),
     ("wingbeat", "--objective", "speed"),
     ("wingbeat", "--intervals", "2"),
+    # numbers no float holds, lists nested past what the TOML parser recurses into
+    ("forces", "--set", "wing.length_mm=" + "1" * 400),
+    ("forces", "--set", "body.inertia_mg_mm2=[1, " + "9" * 400 + ", 1]"),
+    ("forces", "--set", "wing.length_mm=" + "[" * 3000 + "]" * 3000),
+    ("forces", "--phases", "1" * 400),
+    ("forces", "--phases", "1" * 5000),  # past Python's 4300-digit int() limit
+    # upper bounds: each refused with the reason, before any work
+    ("forces", "--phases", "100000000"),
+    ("simulate", "--steps-per-beat", "100000000"),
+    ("simulate", "--beats", "1000000000"),  # 1.4 PB of states and outputs
+    ("trim", "--phases", "1000000"),
+    ("stability", "--steps-per-beat", "100000"),
+    ("wingbeat", "--intervals", "100000"),
+    ("maneuver", "--kind", "climb", "--beats", "1000000000"),
+    ("fly", "--duration", "1e9"),
+    ("terrain", "--speed", "0.001"),
+    ("terrain", "--speed", "1e300"),
+    ("simulate", "--out", ""),
+    ("forces", "--species", "/dev/zero"),
 ])
 def test_bad_input_exit_2_one_line_nothing_on_stdout(capsys, argv):
     """Every bad input: exit 2, exactly one 'vifs: error:' line on stderr, nothing on stdout
@@ -496,3 +516,122 @@ def test_maneuver_that_cannot_be_flown_exits_4_and_bad_size_2(capsys):
     assert "body rates" in err
     code, out, err = run(capsys, "maneuver", "--kind", "climb", "--size", "inf")
     assert code == 2 and "--size" in err and len(err.strip().splitlines()) == 1
+
+
+# ----------------------------------------------------------------------------------------------
+# inputs and resources (issue 11)
+
+
+def test_upper_bounds_say_why(capsys):
+    """A size option past its bound names the bound and what it protects."""
+    for argv, needles in ((("forces", "--phases", "100000000"), ("65536", "round-off")),
+                          (("trim", "--phases", "1000000"), ("1024", "time and memory")),
+                          (("maneuver", "--kind", "yaw", "--beats", "401"),
+                           ("400", "minimum-time search")),
+                          (("wingbeat", "--intervals", "201"), ("200", "refines"))):
+        code, out, err = run(capsys, *argv)
+        assert code == 2 and out == "" and len(err.splitlines()) == 1
+        for n in needles:
+            assert n in err, (n, err)
+
+
+def test_maneuver_bound_is_the_minimum_time_search_horizon():
+    import inspect
+
+    from analysis import cli
+    from ocp.maneuver_search import minimum_time
+
+    assert cli.MAX_MANEUVER_BEATS == inspect.signature(minimum_time).parameters["n_max"].default
+
+
+def test_a_run_that_would_not_fit_in_memory_is_refused_up_front(capsys, monkeypatch):
+    """With 1 GB available, 100000 wingbeats (1.4 GB of states and outputs) are refused before
+    the compile, saying what they need and how many fit; Simulator.run from Python raises
+    RunTooLarge the same way, before allocating."""
+    from vifs_sym import integrators
+
+    monkeypatch.setattr(integrators, "memory_available", lambda: 10**9)
+    code, out, err = run(capsys, "simulate", "--beats", "100000")
+    assert code == 2 and out == "" and len(err.splitlines()) == 1
+    assert "--beats 100000" in err and "1.38 GB" in err and "1 GB of memory available" in err
+    fit = int(err.split("expected --beats <= ")[1].split()[0])
+    assert 30000 < fit < 40000  # half of 1 GB at 40 steps x 43 numbers x 8 bytes per step
+    sim = integrators.Simulator(vs.FlightModel(vs.Insect.preset(BLOWFLY)), 40, compiled=False)
+    with pytest.raises(integrators.RunTooLarge) as e:
+        sim.run(100000)
+    assert e.value.fit == fit and isinstance(e.value, MemoryError)
+    assert sim.run(2).x.shape[0] == 81  # small runs do not even look
+
+
+def test_diverged_simulate_out_writes_the_run_up_to_the_divergence(capsys, tmp_path):
+    """A run that tumbles still writes its data, summary and plots up to the divergence (to see
+    the tumble), and exits 3 with one line naming the files and the last state with units."""
+    code, out, err = run(capsys, "simulate", "--beats", "60", "--no-compile", "--out",
+                         str(tmp_path))
+    assert code == 3 and out == ""
+    assert len(err.splitlines()) == 1 and err.startswith("vifs: error: simulation diverged")
+    for unit in (" mm,", " deg,", " m/s (body frame)", " rad/s (body frame)"):
+        assert unit in err, err
+    for name in ("simulation.npz", "summary.json", "trajectory.png", "wingbeat.png"):
+        assert (tmp_path / name).is_file() and str(tmp_path / name) in err
+    data = np.load(tmp_path / "simulation.npz")
+    step = int(err.split("(step ")[1].split()[0])
+    assert data["x"].shape[0] == step + 1 and data["y"].shape[0] == step
+    assert np.cos(data["x"][-1, 4]) < 1e-3  # it ends where pitch reached 90 deg
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["diverged"] in err and summary["diverged_at_s"] == pytest.approx(
+        data["t"][-1])
+    assert summary["beats"] == step // 40
+
+
+def test_json_stdout_holds_only_json_when_a_c_library_prints(tmp_path):
+    """Under --json, what a C library writes to file descriptor 1 (printf, or LAPACK's DLASCL
+    lines) goes to stderr: stdout is the JSON document alone, also through a pipe (where C's
+    stdout is block-buffered until the guard flushes it)."""
+    script = (
+        "import ctypes, os, sys\n"
+        "from analysis import cli\n"
+        "def noisy(args):\n"
+        "    ctypes.CDLL(None).printf(b'** On entry to DLASCL parameter number 4\\n')\n"
+        "    os.write(1, b'raw fd 1\\n')\n"
+        "    cli._emit(args, {'ok': 1}, 'text')\n"
+        "    return 0\n"
+        "cli.cmd_species = noisy\n"
+        "sys.exit(cli.main(['species', '--json']))\n")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout) == {"ok": 1}
+    assert "DLASCL" in proc.stderr and "raw fd 1" in proc.stderr
+
+
+def test_trim_far_from_hover_exits_4_and_hands_lapack_no_nan():
+    """A 0.01 mg body on blowfly wings: the periodic orbit's Newton iterate leaves the model's
+    domain; that is "no solution" (exit 4, one line), and stdout stays empty (it used to get
+    LAPACK's DLASCL lines and an internal error)."""
+    proc = subprocess.run([sys.executable, "-m", "analysis.cli", "trim", "--json", "--set",
+                           "body.mass_mg=0.01"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 4, proc.stderr
+    assert proc.stdout == "" and "DLASCL" not in proc.stderr
+    assert len(proc.stderr.splitlines()) == 1 and "left the model's domain" in proc.stderr
+
+
+@pytest.mark.parametrize("kind", ["fifo", "symlink loop", "directory", "binary"])
+def test_species_that_is_no_toml_file_exits_2_at_once(tmp_path, kind):
+    """--species naming a FIFO (which would wait for a writer forever), a symlink loop, a
+    directory or a binary file: exit 2 at once, one line naming the file. In a subprocess, so a
+    regression hangs only until the timeout."""
+    path = tmp_path / "insect.toml"
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "symlink loop":
+        os.symlink(tmp_path / "other.toml", path)
+        os.symlink(path, tmp_path / "other.toml")
+    elif kind == "directory":
+        path.mkdir()
+    else:
+        path.write_bytes(b"\x00\xff" * 100)
+    proc = subprocess.run([sys.executable, "-m", "analysis.cli", "species", "--species",
+                           str(path)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert len(proc.stderr.splitlines()) == 1 and str(path) in proc.stderr, proc.stderr

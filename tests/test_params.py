@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import math
+import os
 import re
 import tomllib
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 import vifs_sym as vs
@@ -238,3 +241,109 @@ def test_unrealisable_thorax_refused_by_every_loader(tmp_path, blowfly):
     path = tmp_path / "ok.toml"
     path.write_text(_edit(BLOWFLY_TEXT, "actuator", "stroke_reach_deg", "135.0"))
     assert vs.Insect.from_toml(path).actuator.stroke_reach == pytest.approx(math.radians(135))
+
+
+@pytest.mark.parametrize(("section", "key", "literal", "needles"), BAD_VALUES,
+                         ids=[f"{s}.{k}={v}" for s, k, v, _ in BAD_VALUES])
+def test_parameter_error_carries_the_field(tmp_path, section, key, literal, needles):
+    """The field is an attribute of the error as well as in its text (for a program that
+    catches it)."""
+    path = tmp_path / "user.toml"
+    path.write_text(_edit(BLOWFLY_TEXT, section, key, literal))
+    with pytest.raises(ParameterError) as e:
+        vs.Insect.from_toml(path)
+    assert e.value.field == f"{section}.{key}"
+
+
+def test_a_400_digit_number_is_out_of_range_not_an_overflow(tmp_path, blowfly):
+    """TOML has integers of any length; float() of one with 400 digits overflows. It is a value
+    out of range, named with its field, and the message stays short."""
+    big = "1" * 400
+    msg = _load_error(tmp_path, _edit(BLOWFLY_TEXT, "wing", "length_mm", big))
+    assert "wing.length_mm" in msg and "out of range" in msg and "400 characters" in msg
+    assert len(msg) < 300
+    with pytest.raises(ParameterError, match="out of range") as e:
+        blowfly.replace("body.inertia_mg_mm2", [1.0, int(big), 1.0])
+    assert e.value.field == "body.inertia_mg_mm2"
+
+
+def test_deeply_nested_toml_and_misshapen_meta_are_parameter_errors(tmp_path):
+    """A list nested thousands deep (tomllib recurses per level) and a meta that is no
+    section, or whose name is no string, are refused like any bad file."""
+    nested = "x = " + "[" * 5000 + "]" * 5000 + "\n" + BLOWFLY_TEXT
+    path = tmp_path / "nested.toml"
+    path.write_text(nested)
+    with pytest.raises(ParameterError, match="nested too deeply") as e:
+        vs.Insect.from_toml(path)
+    assert e.value.field == "species" and "nested.toml" in str(e.value)
+    body = BLOWFLY_TEXT[BLOWFLY_TEXT.index("[wing]"):]
+    for meta, field in (("meta = 5", "meta"), ("meta = [1, 2]", "meta"),
+                        ('meta = {name = 5}', "meta.name"),
+                        ('meta = {description = ["a"]}', "meta.description")):
+        path.write_text(meta + "\n" + body)
+        with pytest.raises(ParameterError) as e:
+            vs.Insect.from_toml(path)
+        assert e.value.field == field and field in str(e.value), str(e.value)
+
+
+def test_only_regular_files_of_sane_size_are_read(tmp_path):
+    """A directory, a FIFO (reading one waits for a writer forever), a device (/dev/zero never
+    ends), a symlink loop, a file over 1 MiB and a binary file are each refused before or
+    instead of being read, by a ParameterError whose field is "species" and whose text names
+    the file and what it is."""
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    loop = tmp_path / "loop.toml"
+    os.symlink(tmp_path / "loop2.toml", loop)
+    os.symlink(loop, tmp_path / "loop2.toml")
+    large = tmp_path / "large.toml"
+    with open(large, "wb") as f:
+        f.truncate(2 << 20)  # sparse: 2 MiB of nothing on disk
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(BLOWFLY_TEXT.encode()[:100] + bytes(range(128, 256)))
+    cases = [(tmp_path, "is a directory"), (fifo, "is a FIFO"),
+             (loop, "symbolic links"), (large, "larger than a preset file can be"),
+             (binary, "is not UTF-8 text (byte 0x80 at offset 100")]
+    if os.path.exists("/dev/zero"):
+        cases.append((Path("/dev/zero"), "is a character device"))
+    if os.path.exists("/proc/self/mem"):
+        cases.append((Path("/proc/self/mem"), "cannot be read"))
+    for path, what in cases:
+        for loader in (vs.Insect.from_toml, vs.Insect.load):
+            with pytest.raises(ParameterError) as e:
+                loader(path)
+            assert e.value.field == "species", path
+            assert str(path) in str(e.value) and what in str(e.value), str(e.value)
+
+
+def test_preset_names_are_names_not_paths(tmp_path):
+    """preset() takes one of list_presets() and nothing else: "../../x" does not read a TOML
+    file outside species/, even where one exists there. load() of a path reads the file."""
+    outside = tmp_path / "planted.toml"
+    outside.write_text(BLOWFLY_TEXT.replace('name = "blowfly_mfi"', 'name = "planted"'))
+    relative = os.path.relpath(outside.with_suffix(""), SPECIES_DIR)
+    assert (SPECIES_DIR / f"{relative}.toml").resolve() == outside.resolve()  # it would resolve
+    for name in (relative, "../species/blowfly_mfi", "blowfly_mfi.toml", str(outside), "",
+                 5, None):
+        with pytest.raises(ParameterError, match="no preset named") as e:
+            vs.Insect.preset(name)
+        assert e.value.field == "species"
+    assert vs.Insect.load(str(outside)).name == "planted"  # as a path it is the user's file
+
+
+def test_replace_takes_numpy_numbers_and_speaks_python(blowfly):
+    """replace() from Python takes NumPy scalars and arrays as the numbers they are, and its
+    refusals name the parameter without the CLI's --set."""
+    assert blowfly.replace("wing.length_mm", np.int64(11)).wing.length == pytest.approx(0.011)
+    assert blowfly.replace("wing.length_mm", np.float32(11.25)).wing.length == pytest.approx(
+        0.01125)
+    wind = blowfly.replace("environment.wind_m_s", np.array([0.5, 0.0, 0.0])).environment.wind
+    assert wind == (0.5, 0.0, 0.0)
+    again = blowfly.replace("wing.length_mm", np.int64(11)).replace("wing.r2", 0.61)
+    assert again.wing.length == pytest.approx(0.011)  # the raw copy holds plain numbers
+    for dotted, value in (("wing.lenght_mm", 1.0), ("body.mass_mg", np.float64("nan")),
+                          ("body.mass_mg", np.bool_(True)), ("environment.wind_m_s", np.ones(2))):
+        with pytest.raises(ParameterError) as e:
+            blowfly.replace(dotted, value)
+        assert "--set" not in str(e.value) and dotted in str(e.value), str(e.value)
+        assert e.value.field == dotted

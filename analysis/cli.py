@@ -109,7 +109,7 @@ def _check_key(key: str) -> None:
     close = difflib.get_close_matches(key, known, n=1, cutoff=0.8)
     hint = (f"did you mean {close[0]}?" if close
             else "expected one of " + ", ".join(known))
-    raise UsageError(f"--set: unknown parameter {key!r}; {hint}")
+    raise UsageError(f"--set: unknown parameter {_cut(key)!r}; {hint}")
 
 
 def load_insect(species: str | None, sets: list[tuple[str, object]]) -> Insect:
@@ -375,7 +375,7 @@ def _check_run_size(model, beats: int, steps_per_beat: int) -> None:
         require_run_fits(model, beats, steps_per_beat)
     except RunTooLarge as e:
         raise UsageError(
-            f"--beats {beats} with --steps-per-beat {steps_per_beat}: the run's states and "
+            f"--beats {_cut(beats)} with --steps-per-beat {steps_per_beat}: the run's states and "
             f"outputs would need {format_bytes(e.need)}, more than {MEMORY_SHARE:.0%} of the "
             f"{format_bytes(e.available)} of memory available; expected --beats <= {e.fit} "
             "(or fewer steps per wingbeat)") from None
@@ -639,16 +639,16 @@ def _key_values(option: str, text: str, known: dict) -> dict[str, float]:
         key, eq, raw = item.partition("=")
         key = key.strip()
         if not eq or key not in known:
-            raise UsageError(f"{option}: {item.strip()!r} is not of the form KEY=VALUE with KEY "
-                             f"one of {', '.join(known)}")
+            raise UsageError(f"{option}: {_cut(item.strip())!r} is not of the form KEY=VALUE "
+                             f"with KEY one of {', '.join(known)}")
         try:
             value = float(raw)
         except ValueError:
-            raise UsageError(f"{option}: {key} = {raw.strip()!r} is not a number; expected "
-                             f"{known[key]}") from None
+            raise UsageError(f"{option}: {key} = {_cut(raw.strip())!r} is not a number; "
+                             f"expected {known[key]}") from None
         if not math.isfinite(value):
-            raise UsageError(f"{option}: {key} = {raw.strip()} is not usable; expected a finite "
-                             f"number ({known[key]})")
+            raise UsageError(f"{option}: {key} = {_cut(raw.strip())} is not usable; expected a "
+                             f"finite number ({known[key]})")
         out[key] = value
     return out
 
@@ -671,7 +671,7 @@ def _gust(text: str):
         pass
     else:
         if not math.isfinite(speed):
-            raise UsageError(f"--gust: speed = {text}; expected a finite number of m/s")
+            raise UsageError(f"--gust: speed = {_cut(text)}; expected a finite number of m/s")
         return DiscreteGust(speed=speed)
     direction = "y"
     parts = []
@@ -680,7 +680,7 @@ def _gust(text: str):
         if key.strip() == "direction":
             direction = raw.strip()
             if direction not in axes:
-                raise UsageError(f"--gust: direction = {direction!r}; expected x, y or z")
+                raise UsageError(f"--gust: direction = {_cut(direction)!r}; expected x, y or z")
         else:
             parts.append(item)
     kv = _key_values("--gust", ",".join(parts), {"speed": "m/s (peak)", "start": "s",
@@ -754,7 +754,7 @@ def cmd_fly(args) -> int:
     try:  # before the design's work
         vehicle_with_mismatch(ins, sc.mismatch)
     except ParameterError as e:
-        raise UsageError(f"--mismatch {args.mismatch}: the simulated vehicle is not "
+        raise UsageError(f"--mismatch {_cut(args.mismatch)}: the simulated vehicle is not "
                          f"realisable: {e}") from e
     if not args.json:
         print(f"{PROG}: designing the {sc.controller.upper()} loop ({sc.design} model, "
@@ -807,13 +807,15 @@ def _check_flight_size(ins, duration: float, steps_per_beat: int) -> None:
     from vifs_sym.integrators import MEMORY_SHARE, format_bytes, memory_available
 
     f = ins.kinematics.frequency
-    beats = math.ceil(duration * f)
+    beats = duration * f  # a float: --duration 1e308 makes it inf, not an OverflowError
     need = beats * steps_per_beat * _FLIGHT_STEP_BYTES
     have = memory_available()
     if have is not None and need > MEMORY_SHARE * have:
         most = MEMORY_SHARE * have / (f * steps_per_beat * _FLIGHT_STEP_BYTES)
-        raise UsageError(f"--duration {duration:g}: {beats} wingbeats at {f:g} Hz would keep "
-                         f"~{format_bytes(need)}, more than {MEMORY_SHARE:.0%} of the "
+        keeps = (f"~{format_bytes(need)}" if math.isfinite(need)
+                 else "more memory than any machine has")
+        raise UsageError(f"--duration {duration:g}: {beats:.4g} wingbeats at {f:g} Hz would keep "
+                         f"{keeps}, more than {MEMORY_SHARE:.0%} of the "
                          f"{format_bytes(have)} of memory available; expected --duration <= "
                          f"{most:.4g} s")
 

@@ -100,11 +100,16 @@ MEMORY_SHARE = 0.5
 
 
 def format_bytes(n: float) -> str:
-    for unit in ("B", "kB", "MB", "GB", "TB"):
-        if abs(n) < 1000 or unit == "TB":
+    """1.38 GB; an integer too large for a float (a 400-digit --beats) by its power of ten."""
+    if isinstance(n, float) and not math.isfinite(n):
+        return "more than any machine has"
+    if n >= 1e18:
+        return f"~1e{len(str(int(n))) - 1} B"
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if abs(n) < 1000 or unit == "PB":
             return f"{n:.3g} {unit}" if unit != "B" else f"{int(n)} B"
         n /= 1000
-    return f"{n:.3g} TB"
+    return f"{n:.3g} PB"
 
 
 class SimulationError(RuntimeError):

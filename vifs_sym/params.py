@@ -389,6 +389,8 @@ def _read_text(path: Path) -> str:
         return ParameterError(f"species: {_shown(name, 300)} {what}; expected a TOML file",
                               field="species")
 
+    if "\0" in name:  # the OS cannot even be asked about such a name
+        raise refuse("is not a usable path (it holds a NUL character)")
     try:
         st = os.stat(path)  # follows symlinks; a loop is ELOOP
     except FileNotFoundError:
@@ -437,14 +439,17 @@ def _read_text(path: Path) -> str:
 
 
 def _plain(value):
-    """NumPy scalars and arrays as the Python numbers and lists that a TOML file holds."""
-    if isinstance(value, bool | str):
-        return value
-    tolist = getattr(value, "tolist", None)  # np.generic and np.ndarray
-    if callable(tolist) and type(value).__module__ == "numpy":
-        return tolist()
+    """NumPy scalars and arrays as the Python numbers and lists that a TOML file holds (one
+    level deep: a vector is a flat list, and a list nested thousands deep is left to be
+    refused as it is)."""
+    def scalar(v):
+        if isinstance(v, bool | str) or type(v).__module__ != "numpy":
+            return v
+        return v.tolist() if callable(getattr(v, "tolist", None)) else v
+
+    value = scalar(value)
     if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
+        return [scalar(v) for v in value]
     return value
 
 

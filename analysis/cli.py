@@ -598,6 +598,18 @@ def cmd_wingbeat(args) -> int:
     return EXIT_OK
 
 
+def _maneuver_size(kind: str, size: float | None) -> float | None:
+    """--size in SI (degrees for a turn, millimetres for a hop or a climb), inside its bound."""
+    if size is None:
+        return None
+    limit, unit = _MANEUVER_SIZE[kind]
+    if abs(size) > limit:
+        raise UsageError(f"--size {size:g}: expected at most {limit:g} {unit} either way for "
+                         f"--kind {kind} (a maneuver is solved whole, hover to hover, in at most "
+                         f"{MAX_MANEUVER_BEATS} wingbeats)")
+    return math.radians(size) if kind == "yaw" else size * 1e-3
+
+
 def cmd_maneuver(args) -> int:
     from ocp.collocation import OCPError
     from ocp.trim import TrimError
@@ -606,9 +618,7 @@ def cmd_maneuver(args) -> int:
 
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
-    size = None
-    if args.size is not None:  # degrees for a turn, millimetres for a hop or a climb
-        size = math.radians(args.size) if args.kind == "yaw" else args.size * 1e-3
+    size = _maneuver_size(args.kind, args.size)
     try:
         rep = run_maneuver_study(ins, args.kind, size=size, n_beats=args.beats)
     except (OCPError, TrimError) as e:  # ManeuverError is an OCPError
@@ -653,10 +663,30 @@ def _key_values(option: str, text: str, known: dict) -> dict[str, float]:
     return out
 
 
+# How far --start may put the body from hover, in its units: roll and yaw one half-turn, pitch
+# short of the ZYX singularity at 90 deg; 1 m, 10 m/s (past any insect's top speed) and
+# 1000 rad/s (~160 turns a second) for the rest.
+_START_LIMITS = {"roll": 180.0, "pitch": 89.0, "yaw": 180.0, "x": 1000.0, "y": 1000.0,
+                 "z": 1000.0, "vx": 1000.0, "vy": 1000.0, "vz": 1000.0, "wx": 1000.0,
+                 "wy": 1000.0, "wz": 1000.0}
+
+
 def _start(text: str) -> dict[str, float]:
     """--start roll=15,pitch=15,x=5 (deg, mm, cm/s, rad/s) -> deviations in SI."""
     known = {n: f"{u} from hover" for n, (_, u) in _START_UNITS.items()}
-    return {k: v * _START_UNITS[k][0] for k, v in _key_values("--start", text, known).items()}
+    kv = _key_values("--start", text, known)
+    for k, v in kv.items():
+        if abs(v) > _START_LIMITS[k]:
+            raise UsageError(f"--start: {k} = {v:g} is not usable; expected at most "
+                             f"{_START_LIMITS[k]:g} {_START_UNITS[k][1]} either way"
+                             + (" (ZYX Euler angles are singular at 90 deg)" if k == "pitch"
+                                else ""))
+    return {k: v * _START_UNITS[k][0] for k, v in kv.items()}
+
+
+def _wind_limit() -> float:
+    """The largest |wind| a vehicle file may have (environment.wind_m_s): a gust's bound too."""
+    return next(f.hi for f in schema() if f.key == "wind_m_s")
 
 
 def _gust(text: str):
@@ -670,8 +700,10 @@ def _gust(text: str):
     except ValueError:
         pass
     else:
-        if not math.isfinite(speed):
-            raise UsageError(f"--gust: speed = {_cut(text)}; expected a finite number of m/s")
+        if not (math.isfinite(speed) and abs(speed) <= _wind_limit()):
+            raise UsageError(f"--gust: speed = {_cut(text)}; expected a number of m/s from "
+                             f"{-_wind_limit():g} to {_wind_limit():g} (the range of "
+                             "environment.wind_m_s)")
         return DiscreteGust(speed=speed)
     direction = "y"
     parts = []
@@ -687,6 +719,10 @@ def _gust(text: str):
                                                  "duration": "s (> 0)"}) if parts else {}
     if kv.get("duration", 1.0) <= 0:
         raise UsageError(f"--gust: duration = {kv['duration']}; expected > 0 s")
+    if abs(kv.get("speed", 0.0)) > _wind_limit():
+        raise UsageError(f"--gust: speed = {kv['speed']:g}; expected a number of m/s from "
+                         f"{-_wind_limit():g} to {_wind_limit():g} (the range of "
+                         "environment.wind_m_s)")
     return DiscreteGust(direction=axes[direction], **kv)
 
 
@@ -895,6 +931,8 @@ MAX_ORBIT_STEPS = 640
 # the horizon that the minimum-time maneuver search goes up to (ocp.maneuver_search's n_max)
 MAX_MANEUVER_BEATS = 400
 MAX_WINGBEAT_INTERVALS = 200
+# the largest --size of a maneuver: two full turns; a metre sideways or up
+_MANEUVER_SIZE = {"yaw": (720.0, "deg"), "hop": (1000.0, "mm"), "climb": (1000.0, "mm")}
 
 
 def _trim_options(p) -> None:
@@ -1096,8 +1134,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", default=None, metavar="X",
                    type=_number(lambda x: x != 0, "a finite nonzero number (deg for yaw, mm "
                                                   "for hop and climb)"),
-                   help="the turn in deg (yaw) or the distance in mm (hop, climb); negative "
-                        "for the other way")
+                   help="the turn in deg (yaw, at most 720) or the distance in mm (hop, "
+                        "climb, at most 1000); negative for the other way")
     p.add_argument("--beats", default=None, metavar="N", type=_positive_int(
         1, MAX_MANEUVER_BEATS, "the horizon the minimum-time search goes up to; the NLP grows "
                                "with every wingbeat"),
@@ -1146,10 +1184,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "and a thorax of X less quality factor; or give relative changes as "
                         "mass=..,inertia=..,quality_factor=..,resonance=.. (the resonance "
                         "only by name: 10 %% off it the blowfly cannot hover)")
-    p.add_argument("--noise", type=_number(lambda x: x >= 0, "a finite number >= 0"),
+    p.add_argument("--noise", type=_number(
+        lambda x: 0 <= x <= 1000, "a number from 0 to 1000, a multiple of the noise levels the "
+                                  "filter is tuned for"),
                    default=1.0, metavar="SCALE",
                    help="sensor noise, as a multiple of the levels the filter is tuned for "
-                        "(default 1; 0 for none)")
+                        "(default 1; 0 for none; at most 1000)")
     p.add_argument("--seed", type=_positive_int(0), default=0, metavar="N",
                    help="seed of the sensor noise drawn in the loop (default 0)")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plots and data here")

@@ -270,6 +270,12 @@ def test_diverged_simulation_exits_3_with_one_line(capsys):
     ("terrain", "--speed", "1e300"),
     ("simulate", "--out", ""),
     ("forces", "--species", "/dev/zero"),
+    ("maneuver", "--kind", "climb", "--size", "1e300"),
+    ("fly", "--start", "roll=1e300"),
+    ("fly", "--start", "pitch=90"),
+    ("fly", "--gust", "1e300"),
+    ("fly", "--gust", "speed=51,direction=x"),
+    ("fly", "--noise", "1e300"),
 ])
 def test_bad_input_exit_2_one_line_nothing_on_stdout(capsys, argv):
     """Every bad input: exit 2, exactly one 'vifs: error:' line on stderr, nothing on stdout

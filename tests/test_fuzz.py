@@ -272,12 +272,18 @@ def _checks_of(command):
         print("ok")
         return 0
 
+    def maneuver(args):
+        cli.load_insect(args.species, args.set)
+        cli._maneuver_size(args.kind, args.size)
+        print("ok")
+        return 0
+
     def other(args):
         cli.load_insect(args.species, args.set)
         print("ok")
         return 0
 
-    return {"simulate": simulate, "fly": fly}.get(command, other)
+    return {"simulate": simulate, "fly": fly, "maneuver": maneuver}.get(command, other)
 
 
 NUMBER_OPTIONS = [
@@ -335,6 +341,7 @@ def test_the_fuzzed_checks_are_the_commands_own():
     import inspect
 
     simulate, fly = inspect.getsource(cli.cmd_simulate), inspect.getsource(cli.cmd_fly)
+    assert "_maneuver_size(args.kind, args.size)" in inspect.getsource(cli.cmd_maneuver)
     assert "_check_run_size(model, args.beats, args.steps_per_beat)" in simulate
     assert "_check_flight_size(ins, args.duration" in fly
     for name in ("_start(args.start)", "_gust(args.gust)", "_mismatch(args.mismatch)"):

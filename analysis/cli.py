@@ -292,7 +292,7 @@ def _emit(args, record: dict, text: str) -> None:
 
 
 def cmd_species(args) -> int:
-    name = args.name or args.species
+    name = args.name if args.name is not None else args.species  # "" is no default
     if name is None and not args.set:
         presets = {}
         for p in list_presets():

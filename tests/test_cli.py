@@ -237,6 +237,7 @@ def test_diverged_simulation_exits_3_with_one_line(capsys):
     ("forces", "--no-such-option"),
     ("no-such-command",),
     ("forces", "--species", ""),
+    ("species", ""),  # an empty name is no default
     ("forces", "--species", "."),  # a directory
     ("forces", "--set", "environment.gravity_m_s2=0"),  # nothing weighs anything
     ("simulate", "--height", "nan"),

@@ -316,7 +316,7 @@ class Insect:
         for section in data:
             if section != "meta" and section not in _SECTIONS:
                 raise ParameterError(
-                    f"{where}: unknown section [{_shown(section)[1:-1]}]; expected one of "
+                    f"{where}: unknown section [{_bare(section)}]; expected one of "
                     f"{', '.join(('meta',) + _SECTIONS)}", field=str(section)
                 )
         parts = {}
@@ -332,7 +332,7 @@ class Insect:
             for key in table:
                 if key not in known:
                     raise ParameterError(
-                        f"{where}: unknown key {section}.{_shown(key)[1:-1]}; expected one of "
+                        f"{where}: unknown key {section}.{_bare(key)}; expected one of "
                         f"{', '.join(sorted(known))}", field=f"{section}.{key}"
                     )
             values = {}
@@ -436,6 +436,12 @@ def _read_text(path: Path) -> str:
     except UnicodeDecodeError as e:
         raise refuse(f"is not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start}, "
                      "a binary file?)") from None
+
+
+def _bare(name) -> str:
+    """A section or key name as a message shows it: a string without its quotes, cut."""
+    text = _shown(name)
+    return text[1:-1] if isinstance(name, str) and text.endswith("'") else text
 
 
 def _plain(value):

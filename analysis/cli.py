@@ -36,6 +36,7 @@ Exit codes:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import difflib
 import math
 import os
@@ -52,7 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from vifs_sym import FlightModel, Insect, ParameterError, list_presets
-from vifs_sym.integrators import SimulationError, Simulator
+from vifs_sym.integrators import MAX_STEPS_PER_BEAT, SimulationError, Simulator
 from vifs_sym.params import schema
 
 from . import forces as fz
@@ -96,7 +97,18 @@ def parse_set(text: str) -> tuple[str, object]:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw
+    except RecursionError:  # tomllib recurses once per level of [[[...]]]
+        raise argparse.ArgumentTypeError(
+            f"{key} = {_cut(raw)} is nested too deeply; expected a number, true/false, "
+            "a list of 3 numbers or a name") from None
     return key, value
+
+
+def _cut(text: str, limit: int = 40) -> str:
+    """A user's text as shown in a message: whole up to `limit` characters, else its start and
+    its length (a 400-digit number stays one readable line)."""
+    text = str(text)
+    return text if len(text) <= limit else f"{text[:limit - 3]}... ({len(text)} characters)"
 
 
 def _check_key(key: str) -> None:
@@ -106,7 +118,7 @@ def _check_key(key: str) -> None:
     close = difflib.get_close_matches(key, known, n=1, cutoff=0.8)
     hint = (f"did you mean {close[0]}?" if close
             else "expected one of " + ", ".join(known))
-    raise UsageError(f"--set: unknown parameter {key!r}; {hint}")
+    raise UsageError(f"--set: unknown parameter {_cut(key)!r}; {hint}")
 
 
 def load_insect(species: str | None, sets: list[tuple[str, object]]) -> Insect:
@@ -289,7 +301,7 @@ def _emit(args, record: dict, text: str) -> None:
 
 
 def cmd_species(args) -> int:
-    name = args.name or args.species
+    name = args.name if args.name is not None else args.species  # "" is no default
     if name is None and not args.set:
         presets = {}
         for p in list_presets():
@@ -324,6 +336,7 @@ def cmd_simulate(args) -> int:
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
     model = FlightModel(ins, drive="prescribed", sensors=sensors)
+    _check_run_size(model, args.beats, args.steps_per_beat)  # before the compile
     sim = Simulator(model, steps_per_beat=args.steps_per_beat, compiled=not args.no_compile)
     x0 = model.state.set(model.x0.copy(), "z", args.height)
     for s in sensors:  # filters start adapted to what they see at the start, where they can
@@ -331,35 +344,96 @@ def cmd_simulate(args) -> int:
             model.state.set(x0, s.name, s.adapted_state(
                 model.environment, model.state.get(x0, "position"),
                 model.state.get(x0, "attitude")))
-    result = sim.run(args.beats, x0=x0)  # raises SimulationError where the run diverges
-    if args.noise_seed is not None:
-        from vifs_sym.sensors.base import add_measurement_noise
-
-        result.y = add_measurement_noise(result, sensors, seed=args.noise_seed)
+    try:
+        result = sim.run(args.beats, x0=x0)
+    except SimulationError as e:  # the run up to the divergence is written, to look at the tumble
+        if out is None or e.result is None:
+            raise
+        result = _with_noise(e.result, sensors, args.noise_seed)
+        record = {"diverged": str(e), "diverged_at_s": float(result.t[-1]),
+                  "source": ins.source, "set": _settings(args.set)}
+        S = result.steps_per_beat
+        if result.y.shape[0] >= S:  # at least one whole wingbeat to summarise
+            record = {**fz.run_summary(_whole_beats(result), ins, compiled=sim.compiled)
+                      .to_dict(), **record}
+        written = _write_simulation(out, result, ins, sensors, record, model.environment)
+        raise SimulationError(f"{e}; the run up to there is in "
+                              + ", ".join(str(p) for p in written), e.result) from None
+    result = _with_noise(result, sensors, args.noise_seed)
     summary = fz.run_summary(result, ins, compiled=sim.compiled)
     record = {**summary.to_dict(), "source": ins.source, "set": _settings(args.set)}
-    written = []
-    if out is not None:
-        from . import plots  # matplotlib only when plots are wanted
-
-        written.append(save_figure(out / "wingbeat.png", plots.wingbeat_figure(result, ins.name),
-                                   dpi=120))
-        written.append(save_figure(out / "trajectory.png",
-                                   plots.trajectory_figure(result, ins.name), dpi=120))
-        if sensors:
-            written.append(save_figure(out / "sensors.png", plots.sensors_figure(
-                result, ins.name, sensors, model.environment), dpi=120))
-        written.append(save_npz(
-            out / "simulation.npz", t=result.t, x=result.x, y=result.y,
-            state_names=np.array(result.state.names), output_names=np.array(result.output.names),
-            steps_per_beat=np.array(result.steps_per_beat), frequency_Hz=np.array(result.frequency),
-        ))
-        written.append(write_json(out / "summary.json", record))
+    written = [] if out is None else _write_simulation(out, result, ins, sensors, record,
+                                                          model.environment)
     text = format_run(summary)
     if written:
         text += "\n\nwrote " + ", ".join(str(p) for p in written)
     _emit(args, record, text)
     return EXIT_OK
+
+
+def _check_run_size(model, beats: int, steps_per_beat: int) -> None:
+    """--beats and --steps-per-beat whose arrays would not fit in memory, refused up front
+    with what they would need (Simulator.run checks the same, after the compile)."""
+    from vifs_sym.integrators import (
+        MEMORY_SHARE,
+        RunTooLarge,
+        format_bytes,
+        require_run_fits,
+    )
+
+    try:
+        require_run_fits(model, beats, steps_per_beat)
+    except RunTooLarge as e:
+        raise UsageError(
+            f"--beats {_cut(beats)} with --steps-per-beat {steps_per_beat}: the run's states and "
+            f"outputs would need {format_bytes(e.need)}, more than {MEMORY_SHARE:.0%} of the "
+            f"{format_bytes(e.available)} of memory available; expected --beats <= {e.fit} "
+            "(or fewer steps per wingbeat)") from None
+
+
+def _with_noise(result, sensors, seed):
+    if seed is None:
+        return result
+    from vifs_sym.sensors.base import add_measurement_noise
+
+    result.y = add_measurement_noise(result, sensors, seed=seed)
+    return result
+
+
+def _whole_beats(result):
+    """The run cut to its whole wingbeats (a diverged run ends inside one): what the
+    per-wingbeat figures and summaries read."""
+    from dataclasses import replace
+
+    S = result.steps_per_beat
+    n = result.y.shape[0] // S * S
+    return replace(result, t=result.t[:n + 1], x=result.x[:n + 1], y=result.y[:n])
+
+
+def _write_simulation(out: Path, result, ins, sensors, record: dict,
+                      environment=None) -> list:
+    """The plots, simulation.npz and summary.json of a run (of a diverged one: up to and
+    including its first step outside the model's domain; the wingbeat and sensor figures over
+    its whole wingbeats)."""
+    from . import plots  # matplotlib only when plots are wanted
+
+    beats = _whole_beats(result)
+    written = []
+    if beats.y.shape[0]:
+        written.append(save_figure(out / "wingbeat.png", plots.wingbeat_figure(beats, ins.name),
+                                   dpi=120))
+    written.append(save_figure(out / "trajectory.png",
+                               plots.trajectory_figure(result, ins.name), dpi=120))
+    if sensors and beats.y.shape[0]:
+        written.append(save_figure(out / "sensors.png", plots.sensors_figure(
+            beats, ins.name, sensors, environment), dpi=120))
+    written.append(save_npz(
+        out / "simulation.npz", t=result.t, x=result.x, y=result.y,
+        state_names=np.array(result.state.names), output_names=np.array(result.output.names),
+        steps_per_beat=np.array(result.steps_per_beat), frequency_Hz=np.array(result.frequency),
+    ))
+    written.append(write_json(out / "summary.json", record))
+    return written
 
 
 def format_trim(t) -> str:
@@ -548,6 +622,18 @@ def cmd_wingbeat(args) -> int:
     return EXIT_OK
 
 
+def _maneuver_size(kind: str, size: float | None) -> float | None:
+    """--size in SI (degrees for a turn, millimetres for a hop or a climb), inside its bound."""
+    if size is None:
+        return None
+    limit, unit = _MANEUVER_SIZE[kind]
+    if abs(size) > limit:
+        raise UsageError(f"--size {size:g}: expected at most {limit:g} {unit} either way for "
+                         f"--kind {kind} (a maneuver is solved whole, hover to hover, in at most "
+                         f"{MAX_MANEUVER_BEATS} wingbeats)")
+    return math.radians(size) if kind == "yaw" else size * 1e-3
+
+
 def cmd_maneuver(args) -> int:
     from ocp.collocation import OCPError
     from ocp.trim import TrimError
@@ -556,9 +642,7 @@ def cmd_maneuver(args) -> int:
 
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
-    size = None
-    if args.size is not None:  # degrees for a turn, millimetres for a hop or a climb
-        size = math.radians(args.size) if args.kind == "yaw" else args.size * 1e-3
+    size = _maneuver_size(args.kind, args.size)
     try:
         with closing(_progress(args, f"maneuver {args.kind} (IPOPT)", unit=" it")) as bar:
             rep = run_maneuver_study(ins, args.kind, size=size, n_beats=args.beats,
@@ -591,24 +675,44 @@ def _key_values(option: str, text: str, known: dict) -> dict[str, float]:
         key, eq, raw = item.partition("=")
         key = key.strip()
         if not eq or key not in known:
-            raise UsageError(f"{option}: {item.strip()!r} is not of the form KEY=VALUE with KEY "
-                             f"one of {', '.join(known)}")
+            raise UsageError(f"{option}: {_cut(item.strip())!r} is not of the form KEY=VALUE "
+                             f"with KEY one of {', '.join(known)}")
         try:
             value = float(raw)
         except ValueError:
-            raise UsageError(f"{option}: {key} = {raw.strip()!r} is not a number; expected "
-                             f"{known[key]}") from None
+            raise UsageError(f"{option}: {key} = {_cut(raw.strip())!r} is not a number; "
+                             f"expected {known[key]}") from None
         if not math.isfinite(value):
-            raise UsageError(f"{option}: {key} = {raw.strip()} is not usable; expected a finite "
-                             f"number ({known[key]})")
+            raise UsageError(f"{option}: {key} = {_cut(raw.strip())} is not usable; expected a "
+                             f"finite number ({known[key]})")
         out[key] = value
     return out
+
+
+# How far --start may put the body from hover, in its units: roll and yaw one half-turn, pitch
+# short of the ZYX singularity at 90 deg; 1 m, 10 m/s (past any insect's top speed) and
+# 1000 rad/s (~160 turns a second) for the rest.
+_START_LIMITS = {"roll": 180.0, "pitch": 89.0, "yaw": 180.0, "x": 1000.0, "y": 1000.0,
+                 "z": 1000.0, "vx": 1000.0, "vy": 1000.0, "vz": 1000.0, "wx": 1000.0,
+                 "wy": 1000.0, "wz": 1000.0}
 
 
 def _start(text: str) -> dict[str, float]:
     """--start roll=15,pitch=15,x=5 (deg, mm, cm/s, rad/s) -> deviations in SI."""
     known = {n: f"{u} from hover" for n, (_, u) in _START_UNITS.items()}
-    return {k: v * _START_UNITS[k][0] for k, v in _key_values("--start", text, known).items()}
+    kv = _key_values("--start", text, known)
+    for k, v in kv.items():
+        if abs(v) > _START_LIMITS[k]:
+            raise UsageError(f"--start: {k} = {v:g} is not usable; expected at most "
+                             f"{_START_LIMITS[k]:g} {_START_UNITS[k][1]} either way"
+                             + (" (ZYX Euler angles are singular at 90 deg)" if k == "pitch"
+                                else ""))
+    return {k: v * _START_UNITS[k][0] for k, v in kv.items()}
+
+
+def _wind_limit() -> float:
+    """The largest |wind| a vehicle file may have (environment.wind_m_s): a gust's bound too."""
+    return next(f.hi for f in schema() if f.key == "wind_m_s")
 
 
 def _gust(text: str):
@@ -622,8 +726,10 @@ def _gust(text: str):
     except ValueError:
         pass
     else:
-        if not math.isfinite(speed):
-            raise UsageError(f"--gust: speed = {text}; expected a finite number of m/s")
+        if not (math.isfinite(speed) and abs(speed) <= _wind_limit()):
+            raise UsageError(f"--gust: speed = {_cut(text)}; expected a number of m/s from "
+                             f"{-_wind_limit():g} to {_wind_limit():g} (the range of "
+                             "environment.wind_m_s)")
         return DiscreteGust(speed=speed)
     direction = "y"
     parts = []
@@ -632,13 +738,17 @@ def _gust(text: str):
         if key.strip() == "direction":
             direction = raw.strip()
             if direction not in axes:
-                raise UsageError(f"--gust: direction = {direction!r}; expected x, y or z")
+                raise UsageError(f"--gust: direction = {_cut(direction)!r}; expected x, y or z")
         else:
             parts.append(item)
     kv = _key_values("--gust", ",".join(parts), {"speed": "m/s (peak)", "start": "s",
                                                  "duration": "s (> 0)"}) if parts else {}
     if kv.get("duration", 1.0) <= 0:
         raise UsageError(f"--gust: duration = {kv['duration']}; expected > 0 s")
+    if abs(kv.get("speed", 0.0)) > _wind_limit():
+        raise UsageError(f"--gust: speed = {kv['speed']:g}; expected a number of m/s from "
+                         f"{-_wind_limit():g} to {_wind_limit():g} (the range of "
+                         "environment.wind_m_s)")
     return DiscreteGust(direction=axes[direction], **kv)
 
 
@@ -686,6 +796,7 @@ def cmd_fly(args) -> int:
 
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
+    _check_flight_size(ins, args.duration, Scenario.steps_per_beat)
     sc = Scenario(controller=args.controller, design=args.design, feedback=args.feedback,
                   duration=args.duration, start=_start(args.start), seed=args.seed,
                   gust=None if args.gust is None else _gust(args.gust),
@@ -696,7 +807,7 @@ def cmd_fly(args) -> int:
     try:  # before the design's work
         vehicle_with_mismatch(ins, sc.mismatch)
     except ParameterError as e:
-        raise UsageError(f"--mismatch {args.mismatch}: the simulated vehicle is not "
+        raise UsageError(f"--mismatch {_cut(args.mismatch)}: the simulated vehicle is not "
                          f"realisable: {e}") from e
     if not args.json:
         print(f"{PROG}: designing the {sc.controller.upper()} loop ({sc.design} model, "
@@ -741,6 +852,29 @@ def cmd_fly(args) -> int:
     return EXIT_OK
 
 
+# What a closed-loop flight keeps per integrator step, generously: the plant's state (body,
+# wings, sensor filters), the commanded and applied torques and their fine-grained copies.
+_FLIGHT_STEP_BYTES = 96 * 8
+
+
+def _check_flight_size(ins, duration: float, steps_per_beat: int) -> None:
+    """--duration whose flight would not fit in memory, refused before the design's work."""
+    from vifs_sym.integrators import MEMORY_SHARE, format_bytes, memory_available
+
+    f = ins.kinematics.frequency
+    beats = duration * f  # a float: --duration 1e308 makes it inf, not an OverflowError
+    need = beats * steps_per_beat * _FLIGHT_STEP_BYTES
+    have = memory_available()
+    if have is not None and need > MEMORY_SHARE * have:
+        most = MEMORY_SHARE * have / (f * steps_per_beat * _FLIGHT_STEP_BYTES)
+        keeps = (f"~{format_bytes(need)}" if math.isfinite(need)
+                 else "more memory than any machine has")
+        raise UsageError(f"--duration {duration:g}: {beats:.4g} wingbeats at {f:g} Hz would keep "
+                         f"{keeps}, more than {MEMORY_SHARE:.0%} of the "
+                         f"{format_bytes(have)} of memory available; expected --duration <= "
+                         f"{most:.4g} s")
+
+
 def _sensors(spec: str) -> list:
     """--sensors LIST -> sensor objects with their default parameters."""
     from vifs_sym.sensors import make_sensors
@@ -768,14 +902,21 @@ def _out_dir(path):
 # Parser
 
 
-def _positive_int(minimum: int):
+def _positive_int(minimum: int, maximum: int | None = None, why: str = ""):
+    """argparse type: an integer in [minimum, maximum]; `why` says what the upper bound
+    protects (time or memory), in the message that refuses a larger one."""
     def parse(text: str) -> int:
         try:
             n = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        except ValueError:  # also an integer of more than 4300 digits
+            raise argparse.ArgumentTypeError(f"{_cut(text)!r} is not an integer") from None
         if n < minimum:
-            raise argparse.ArgumentTypeError(f"{n} is too small; expected an integer >= {minimum}")
+            raise argparse.ArgumentTypeError(
+                f"{_cut(n)} is too small; expected an integer >= {minimum}")
+        if maximum is not None and n > maximum:
+            raise argparse.ArgumentTypeError(
+                f"{_cut(n)} is too large; expected an integer from {minimum} to {maximum}"
+                + (f" ({why})" if why else ""))
         return n
     parse.__name__ = "integer"
     return parse
@@ -787,10 +928,10 @@ def _number(accept, expected: str):
         try:
             x = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number; expected {expected}") \
-                from None
+            raise argparse.ArgumentTypeError(f"{_cut(text)!r} is not a number; expected "
+                                             f"{expected}") from None
         if not (math.isfinite(x) and accept(x)):
-            raise argparse.ArgumentTypeError(f"{text} is not usable; expected {expected}")
+            raise argparse.ArgumentTypeError(f"{_cut(text)} is not usable; expected {expected}")
         return x
     parse.__name__ = "number"
     return parse
@@ -799,11 +940,31 @@ def _number(accept, expected: str):
 _positive = _number(lambda x: x > 0, "a finite number > 0")
 
 
+# Upper bounds of the size options, each with what it protects. Measured on the 2-core
+# development machine (blowfly): a trim costs ~35 ms and ~0.7 MB per quadrature phase (768
+# phases: 27 s, 0.6 GB); the periodic orbit ~35 ms and ~3 MB per RK4 step (640 steps: 22 s,
+# 2 GB); the forces quadrature ~3.5 kB per phase and is converged to 1e-12 at 4096 phases.
+MAX_FORCE_PHASES = 65536
+MAX_TRIM_PHASES = 1024
+MAX_ORBIT_STEPS = 640
+# the horizon that the minimum-time maneuver search goes up to (ocp.maneuver_search's n_max)
+MAX_MANEUVER_BEATS = 400
+MAX_WINGBEAT_INTERVALS = 200
+# the largest --size of a maneuver: two full turns; a metre sideways or up
+_MANEUVER_SIZE = {"yaw": (720.0, "deg"), "hop": (1000.0, "mm"), "climb": (1000.0, "mm")}
+
+
 def _trim_options(p) -> None:
-    p.add_argument("--phases", type=_positive_int(4), default=48, metavar="N",
-                   help="quadrature phases per wingbeat of the averaged model (default 48)")
-    p.add_argument("--steps-per-beat", type=_positive_int(4), default=40, metavar="N",
-                   help="RK4 steps per wingbeat of the full periodic orbit (default 40)")
+    p.add_argument("--phases", default=48, metavar="N", type=_positive_int(
+        4, MAX_TRIM_PHASES, "the trim's time and memory grow with the phases, ~35 ms and 0.7 MB "
+                            "each; the default 48 resolves the wingbeat mean"),
+                   help="quadrature phases per wingbeat of the averaged model (default 48, at "
+                        f"most {MAX_TRIM_PHASES})")
+    p.add_argument("--steps-per-beat", default=40, metavar="N", type=_positive_int(
+        4, MAX_ORBIT_STEPS, "the periodic orbit's Newton Jacobian grows with the steps, ~3 MB "
+                            "each"),
+                   help="RK4 steps per wingbeat of the full periodic orbit (default 40, at most "
+                        f"{MAX_ORBIT_STEPS})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -861,8 +1022,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "actuator input torques; the mean vertical force over the weight; and "
                     "whether the peak actuator input and the peak aerodynamic stroke-hinge "
                     "torque are inside the actuator's torque limit. Table units: mN, uN m, mW.")
-    p.add_argument("--phases", type=_positive_int(2), default=256, metavar="N",
-                   help="phases per wingbeat in the quadrature (default 256)")
+    p.add_argument("--phases", default=256, metavar="N", type=_positive_int(
+        2, MAX_FORCE_PHASES, "past a few thousand phases the means change at round-off only, "
+                             "and each phase takes ~3.5 kB"),
+                   help=f"phases per wingbeat in the quadrature (default 256, at most "
+                        f"{MAX_FORCE_PHASES})")
     p.set_defaults(func=cmd_forces)
 
     p = sub.add_parser(
@@ -875,9 +1039,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "reaches pitch +-90 deg (where Euler angles are singular) stops with exit "
                     "code 3.")
     p.add_argument("--beats", type=_positive_int(1), default=10, metavar="N",
-                   help="number of wingbeats (default 10)")
-    p.add_argument("--steps-per-beat", type=_positive_int(1), default=40, metavar="N",
-                   help="integrator steps per wingbeat (default 40)")
+                   help="number of wingbeats (default 10; a run whose states and outputs would "
+                        "take more than half the memory available is refused up front)")
+    p.add_argument("--steps-per-beat", default=40, metavar="N", type=_positive_int(
+        1, MAX_STEPS_PER_BEAT, "the wingbeat is built with every step, ~18 kB each, and is "
+                               "converged long before"),
+                   help=f"integrator steps per wingbeat (default 40, at most "
+                        f"{MAX_STEPS_PER_BEAT})")
     p.add_argument("--no-compile", action="store_true",
                    help="run in CasADi's virtual machine instead of compiled C (same numbers, "
                         "slower, no C compiler needed)")
@@ -932,8 +1100,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "(~15 s); --guided flies a kinematic guided body instead (constant speed, "
                     "level attitude, first-order climb rate). Exit code 3 if it hits the "
                     "ground.")
-    p.add_argument("--speed", type=_positive, default=0.5, metavar="M_S",
-                   help="forward speed in m/s (default 0.5)")
+    p.add_argument("--speed", default=0.5, metavar="M_S", type=_number(
+        lambda x: 0.05 <= x <= 10.0,
+        "a speed from 0.05 to 10 m/s: the two-threshold rule is calibrated on the optic flow "
+        "at this speed, and below ~0.02 m/s the default texture's flow no longer falls with "
+        "height; 10 m/s is past any insect's top speed"),
+                   help="forward speed in m/s (default 0.5; 0.05 to 10)")
     p.add_argument("--height", type=_positive, default=0.10, metavar="M",
                    help="starting height in m (default 0.10)")
     p.add_argument("--guided", action="store_true",
@@ -959,8 +1131,11 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=["positive_power", "aero_power", "input_energy"],
                    help="mean positive actuator power (smoothed; default), mean aerodynamic "
                         "power, or input energy")
-    p.add_argument("--intervals", type=_positive_int(4), default=40, metavar="N",
-                   help="collocation intervals over the wingbeat (default 40)")
+    p.add_argument("--intervals", default=40, metavar="N", type=_positive_int(
+        4, MAX_WINGBEAT_INTERVALS, "the study solves at N and refines at 2N intervals: "
+                                   "160 take ~80 s, and the time grows faster than N"),
+                   help="collocation intervals over the wingbeat (default 40, at most "
+                        f"{MAX_WINGBEAT_INTERVALS})")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plot and JSON here")
     p.set_defaults(func=cmd_wingbeat)
 
@@ -982,10 +1157,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", default=None, metavar="X",
                    type=_number(lambda x: x != 0, "a finite nonzero number (deg for yaw, mm "
                                                   "for hop and climb)"),
-                   help="the turn in deg (yaw) or the distance in mm (hop, climb); negative "
-                        "for the other way")
-    p.add_argument("--beats", type=_positive_int(1), default=None, metavar="N",
-                   help="fly it in N wingbeats at minimum effort instead of minimum time")
+                   help="the turn in deg (yaw, at most 720) or the distance in mm (hop, "
+                        "climb, at most 1000); negative for the other way")
+    p.add_argument("--beats", default=None, metavar="N", type=_positive_int(
+        1, MAX_MANEUVER_BEATS, "the horizon the minimum-time search goes up to; the NLP grows "
+                               "with every wingbeat"),
+                   help="fly it in N wingbeats at minimum effort instead of minimum time (at "
+                        f"most {MAX_MANEUVER_BEATS})")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plot and JSON here")
     p.set_defaults(func=cmd_maneuver)
 
@@ -1029,10 +1207,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "and a thorax of X less quality factor; or give relative changes as "
                         "mass=..,inertia=..,quality_factor=..,resonance=.. (the resonance "
                         "only by name: 10 %% off it the blowfly cannot hover)")
-    p.add_argument("--noise", type=_number(lambda x: x >= 0, "a finite number >= 0"),
+    p.add_argument("--noise", type=_number(
+        lambda x: 0 <= x <= 1000, "a number from 0 to 1000, a multiple of the noise levels the "
+                                  "filter is tuned for"),
                    default=1.0, metavar="SCALE",
                    help="sensor noise, as a multiple of the levels the filter is tuned for "
-                        "(default 1; 0 for none)")
+                        "(default 1; 0 for none; at most 1000)")
     p.add_argument("--seed", type=_positive_int(0), default=0, metavar="N",
                    help="seed of the sensor noise drawn in the loop (default 0)")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plots and data here")
@@ -1121,6 +1301,54 @@ def _error(message: str, code: int, debug: bool, label: str = "error") -> int:
     return code
 
 
+@contextlib.contextmanager
+def _stdout_only_for_python():
+    """File descriptor 1 points at stderr while the block runs, and Python's sys.stdout at the
+    real stdout: --json promises one JSON document on stdout, and C libraries (LAPACK's
+    "On entry to DLASCL", a solver's banner) write to fd 1 directly. C's buffered stdout is
+    flushed before fd 1 is given back, so that what it holds goes to stderr too."""
+    sys.stdout.flush()
+    try:
+        own = sys.stdout.fileno() == 1  # not under a test's capture, which has its own stream
+    except (AttributeError, ValueError, OSError):
+        own = False
+    try:
+        saved = os.dup(1)
+    except OSError:  # no fd 1 at all: nothing to guard
+        yield
+        return
+    python_stdout = sys.stdout
+    if own:
+        sys.stdout = os.fdopen(os.dup(saved), "w", encoding=python_stdout.encoding,
+                               errors=python_stdout.errors, newline=None)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        _flush_c_stdio()
+        try:
+            if own:
+                sys.stdout.flush()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+            if own:
+                try:
+                    sys.stdout.close()
+                except OSError:
+                    pass
+                sys.stdout = python_stdout
+
+
+def _flush_c_stdio() -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # no C library to be had (not Linux or macOS)
+        pass
+
+
 def _main(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
@@ -1134,6 +1362,9 @@ def _main(argv: list[str] | None) -> int:
         if args.command is None:
             parser.print_help(sys.stderr)
             return EXIT_USAGE
+        if args.json:
+            with _stdout_only_for_python():
+                return args.func(args)
         return args.func(args)
     except SystemExit as e:  # --help and --version
         return e.code if isinstance(e.code, int) else EXIT_OK

@@ -29,6 +29,7 @@ time factor.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -259,7 +260,26 @@ class ClosedLoop:
                 self.predictor = self.simulator
                 self.predictor_p = nominal_params(insect)
 
-    def _predict(self, estimate, v, u, t0, readings):
+    def readings(self, X, Y) -> np.ndarray:
+        """The filter's noiseless readings of one wingbeat from its states X (S+1, nx) and
+        outputs Y (S, ny), in the filter's order: the sensors' wingbeat means, then the motion
+        capture's sample `latency` before the wingbeat's end."""
+        mocap = self.filter.measurement.mocap
+        cols, position = self._reading_columns
+        y = np.zeros(len(self.filter.measurement.names))
+        y[:len(cols)] = Y[:, cols].mean(axis=0)
+        if mocap is not None:
+            y[len(cols):] = position_before_end(X[:, position], self.design.period,
+                                                mocap.latency)
+        return y
+
+    @functools.cached_property
+    def _reading_columns(self):
+        out = self.plant.output
+        return ([out.index(r) for r in self.filter.measurement.names if r in out.names],
+                self.plant.state.indices("position"))
+
+    def predict(self, estimate, v, u, t0):
         """(y_hat, s_next) of the filter's extended prediction (ocp.kalman.KalmanFilter.update):
         the nominal vehicle's wingbeat from the prior `estimate` (over the design's states)
         under the command v (the plant's input u); None for the linear filter."""
@@ -270,7 +290,7 @@ class ClosedLoop:
         # unchecked: a prior the nominal model cannot fly means the loop has failed, and the
         # plant's own check reports that (the compiled loop does the same)
         end = self.predictor.step(x_hat, u, p=self.predictor_p, t0=t0)
-        y_hat = readings(self.predictor.beat_states, self.predictor.beat_outputs)
+        y_hat = self.readings(self.predictor.beat_states, self.predictor.beat_outputs)
         return y_hat, d.deviation(end, v)[d.index(kf.states)]
 
     def start_state(self) -> np.ndarray:
@@ -290,18 +310,7 @@ class ClosedLoop:
         app_cols = [out_idx[c] for c in APPLIED]
         power_col = out_idx["actuator_power"]
         kf = self.filter
-        read_cols = [] if kf is None else [out_idx[r] for r in kf.measurement.names
-                                           if r in out_idx]
         n_read = 0 if kf is None else len(kf.measurement.names)
-        pos_cols = [plant.state.index(c) for c in ("x", "y", "z")]
-
-        def readings(X, Y):  # one wingbeat's noiseless readings, in the filter's order
-            y = np.zeros(n_read)
-            y[:len(read_cols)] = Y[:, read_cols].mean(axis=0)
-            if kf.measurement.mocap is not None:
-                y[len(read_cols):] = position_before_end(X[:, pos_cols], T,
-                                                          kf.measurement.mocap.latency)
-            return y
         lim = self.insect.actuator.torque_limit
         ns = len(d.states)
         x = self.start_state()
@@ -334,7 +343,7 @@ class ClosedLoop:
                 break
             X, Y = sim.beat_states, sim.beat_outputs
             if kf is not None:
-                y = readings(X, Y)
+                y = self.readings(X, Y)
                 y += sc.noise_scale * kf.measurement.std * rng.standard_normal(n_read)
                 log["readings"].append(y)
             log["estimate"].append(estimate[:ns].copy())
@@ -351,7 +360,7 @@ class ClosedLoop:
             log["ap_fine"].extend(Y[:, app_cols].copy())
             log["clipped"].append(clipped)
             if kf is not None:  # after the logs: the predictor may be the plant's simulator
-                kf.update(y, v, self._predict(estimate, v, u, k * T, readings))
+                kf.update(y, v, self.predict(estimate, v, u, k * T))
             x, v_prev, z_prev = x_next, v, z
             log["x"].append(x.copy())
             if progress is not None:

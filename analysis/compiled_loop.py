@@ -174,7 +174,7 @@ class CompiledLoop:
             m = kf.measurement
             read = [out.index(n) for n in m.names if n in out.names]
 
-            def readings(x_start, X_beat, Y_beat):  # as ClosedLoop.fly's readings()
+            def readings(x_start, X_beat, Y_beat):  # as ClosedLoop.readings
                 y_beat = ca.sum2(Y_beat[read, :]) / S
                 if m.mocap is None:
                     return y_beat
@@ -191,7 +191,7 @@ class CompiledLoop:
             if loop.predictor is None:
                 y_hat = c["y0"] + ca.mtimes(c["C"], prior) + ca.mtimes(c["D"], v)
                 s_next = ca.mtimes(c["A"], prior) + ca.mtimes(c["B"], v)
-            else:  # ClosedLoop._predict: the nominal vehicle's wingbeat from the prior
+            else:  # ClosedLoop.predict: the nominal vehicle's wingbeat from the prior
                 x_hat = c["x_orbit"] + ca.vertcat(*[
                     prior[kf.states.index(n)] if n in kf.states else ca.MX(0)
                     for n in plant.state.names])

@@ -19,12 +19,13 @@ the summary included). Then, per wingbeat, where the time goes:
 
   Python loops  the plant (Simulator.step with the divergence check, replayed on the run's
                 states and commands), the filter (KalmanFilter.update replayed on the run's
-                readings), the command's clipping (DesignModel.feasible_command replayed), the
+                readings; its extended prediction, the nominal vehicle's wingbeat from each
+                estimate, ClosedLoop.predict, separately), the command's clipping (DesignModel.feasible_command replayed), the
                 controller (the loop's own per-wingbeat timing; for the MPC also OSQP's
                 update + solve alone), and the rest of the loop (reading the wingbeat means,
                 noise, logging) as what is left
   compiled loop the plant's compiled wingbeat alone and the compiled chunks (plant + readings +
-                filter + LQR + logs in C), each through buffers bound once and along the run's
+                filter, its predicted wingbeat included, + LQR + logs in C), each through buffers bound once and along the run's
                 own states, and what fly() adds around the chunks (noise draw, binding,
                 divergence check, the log); the plant's compute on the orbit too, since its
                 cost depends on the state (libm's sin, cos ... cost more for some arguments)
@@ -133,11 +134,16 @@ def python_loop_parts(loop: ClosedLoop, result) -> dict:
 
     parts = {"plant_step": plant_steps, "clipping": clipping}
     if kf is not None:
-        def filter_updates():
+        def filter_updates():  # correction and linear prediction
             kf.reset()
             for y, v in zip(lg.readings, lg.v, strict=True):
                 kf.update(y, v)
         parts["filter"] = filter_updates
+        if loop.predictor is not None:  # the extended prediction: the nominal wingbeat
+            def predictions():
+                for (_, u, t0), s, v in zip(inputs, lg.estimate, lg.v, strict=True):
+                    loop.predict(s, v, u, t0)
+            parts["prediction"] = predictions
     return parts
 
 
@@ -173,7 +179,13 @@ def compiled_loop_parts(cl: CompiledLoop, result) -> dict:
         start = [lg.x[k], v_prev[k], z_prev[k]]
         if kf is not None:
             start.append(lg.estimate[k, d.index(kf.states)])
-        mapped = [np.arange(k, k + C) * T] + ([noise[k:k + C]] if kf is not None else [])
+        if loop.controller.integral:  # the position sum at the chunk's start
+            start.append(lg.estimate[:k, d.index(["x", "y", "z"])].sum(axis=0) if k else
+                         np.zeros(3))
+        mapped = [np.arange(k, k + C) * T]
+        if kf is not None:  # CompiledLoop.fly's noise and per-wingbeat gains
+            mapped += [noise[k:k + C], np.array([kf.gain(i).ravel(order="F")
+                                                 for i in range(k, k + C)])]
         chunks.append(bound_compute(cl.function, [*start, *mapped, cl.pack_constants()]))
 
     def along(fns):
@@ -354,6 +366,8 @@ def report(r: dict) -> str:
             parts = [("plant step", p["plant_step"])]
             if "filter" in p:
                 parts.append(("filter update", p["filter"]))
+            if "prediction" in p:
+                parts.append(("filter's predicted wingbeat", p["prediction"]))
             parts += [("controller", p["controller"]), ("clipping", p["clipping"])]
             rest = p["fly"] - sum(t for _, t in parts)
             text = ", ".join(f"{name} {t:.0f} us ({t / p['fly']:.0%})" for name, t in parts)
@@ -365,7 +379,7 @@ def report(r: dict) -> str:
         lines.append(
             f"  {labels['lqr_compiled']}: {p['fly']:.0f} us = the plant's compute along the run "
             f"{p['plant_along_run']:.0f} us ({p['plant_along_run'] / p['fly']:.0%}), the rest of "
-            f"the compiled chunks (readings, filter, LQR, logs, the chunk's copies) "
+            f"the compiled chunks (readings, filter and its predicted wingbeat, LQR, logs, copies) "
             f"{p['chunks_along_run'] - p['plant_along_run']:+.1f} us, fly() around the chunks "
             f"{p['fly'] - p['chunks_along_run']:.1f} us")
         lines.append(f"  open loop: Simulator.run {c['open_loop']['run']:.0f} us a wingbeat; "

@@ -6,14 +6,18 @@ LQR everything between two wingbeats is a few constant matrices, so here the who
 CasADi Function of one closed-loop wingbeat, from the state at a wingbeat boundary to the next:
 
 1. the LQR command v = -K s from the filter's prior (or from the true deviation, feedback
-   "truth"), its control parameters z = z_orbit + M v clipped into the kinematic ranges and the
+   "truth"; with integral action the position sum carried along as a state of its own), its control parameters z = z_orbit + M v clipped into the kinematic ranges and the
    stroke reach as ocp.design.DesignModel.feasible_command does (fmin/fmax), and where that
    clipped, v re-projected onto the axes (least squares, as ClosedLoop.fly);
 2. the plant's wingbeat: the RK4 steps of the Simulator's own step function (plant dynamics
    and outputs), the command held over the wingbeat, the same step times;
 3. the wingbeat-mean readings plus the wingbeat's noise vector (an input: drawn from the seed
    before the run, one vector per wingbeat, with the same rng calls as ClosedLoop.fly), the
-   motion-capture sample where there is one, the Kalman filter's correction and prediction;
+   motion-capture sample where there is one, the Kalman filter's correction (with this
+   wingbeat's gain, an input as the noise is: KalmanFilter.gain) and prediction (the linear map,
+   or the nominal vehicle's wingbeat from the prior: the same RK4 steps with the nominal
+   parameters, or the nominal model's own where a gust or a thorax mismatch changes the plant's
+   Function; ClosedLoop.predict);
 4. the wingbeat's logs: peak commanded and applied torque, saturated share, mean power.
 
 mapaccum chains a fixed number of these wingbeats (`chunk`) into one Function, compiled to C

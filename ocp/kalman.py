@@ -1,11 +1,16 @@
 """State estimation at the wingbeat rate: a Kalman filter on the design model (ocp.design).
 
-Why this filter: the controller acts once per wingbeat, and the design model is exactly linear
-at that rate (the one-wingbeat map, sensor filters included), so a discrete Kalman filter on it
-is the optimal linear estimator with no averaging error; its steady-state gain is a constant
-matrix, which lets the LQR loop with its filter compile into one C function. An EKF would only
-pay off far from hover, and a continuous filter would have to run inside the integrator at the
-step rate for no better information: every sensor is read as a wingbeat mean.
+Why this filter: the controller acts once per wingbeat, and the design model is exact to first
+order at that rate (the one-wingbeat map, sensor filters included), so a discrete Kalman filter
+on it needs no averaging; a continuous filter would have to run inside the integrator at the
+step rate for no better information: every sensor is read as a wingbeat mean. Two departures
+from the textbook steady-state filter, both measured (docs/design-notes.md, Flight control):
+the gain follows the Riccati recursion from a stated prior of the start (START_SPREAD) to the
+steady gain, since the start is a disturbance the filter has not seen; and the prediction may
+be the nominal vehicle's own wingbeat from the prior (`update(..., predicted=)`, computed by the
+closed loop), since nothing onboard measures vertical velocity and the linear map misses the
+lift a tilt costs. The gains do not depend on the data, so the LQR loop with its filter still
+compiles into one C function (analysis.compiled_loop).
 
 At each wingbeat boundary k+1 the filter has the readings of wingbeat k:
 - the sensors' wingbeat means, y_k = y_0 + C s_k + D v_k (ocp.design.DesignModel);

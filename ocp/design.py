@@ -62,6 +62,7 @@ class TorqueModel:
     Tp: np.ndarray  # (4 n, 6)
     limit: float  # N m
     n_phase: int
+    exact: ca.Function | None = field(default=None, repr=False)  # (v, v_prev) -> u, the same rows
 
 
 @dataclass
@@ -264,5 +265,6 @@ def _torque_model(plant: CommandedModel, z_orbit, M, n_phase: int) -> TorqueMode
     F = ca.Function("torque_model", [v, vp], [samples, ca.jacobian(samples, v),
                                               ca.jacobian(samples, vp)])
     u0, Tv, Tp = (m.full() for m in F(np.zeros(na), np.zeros(na)))
+    exact = ca.Function("torque_samples", [v, vp], [samples], ["v", "v_previous"], ["u"])
     return TorqueModel(u0=u0.ravel(), Tv=Tv, Tp=Tp, limit=plant.insect.actuator.torque_limit,
-                       n_phase=n_phase)
+                       n_phase=n_phase, exact=exact)

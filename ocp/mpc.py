@@ -14,7 +14,12 @@ same dynamics):
                phases, where the hover torque is within `torque_window` of the limit)
 
 P is the LQR's cost-to-go (ocp.lqr.LQR), so where no limit is active the MPC is the LQR. The
-torque limit is softened by the slack eps with an exact-penalty weight rho: a start whose
+torque model is linearised at the orbit, and beyond ~20 deg starts its error exceeds the 5 %
+margin (a 30 deg start's second command needed 10.5 of 10 uN m): each command's exact torque
+(the generator at the model's phases) is therefore checked after the solve, and where it is
+over torque_target x limit the QP is solved again, warm, with the torque rows' bound lowered
+by the excess (the bound is a second parameter). The torque limit is softened by the slack eps
+with an exact-penalty weight rho: a start whose
 previous command already needs more torque than the limit must still give an answer (the least
 excess), and the result says how much slack it used instead of failing.
 
@@ -26,8 +31,8 @@ of iterations on it). The constraints on v_j and the torque are affine in (e_0, 
 optimum when none is active. The unknowns are scaled by each axis's size (ocp.lqr.AXIS_SCALES)
 and the torques by the limit, so every number OSQP sees is O(1).
 
-It is stated once with cvxpy (one Parameter, e_0; DPP), which checks it is a convex QP and
-canonicalises it; the canonical data is affine in e_0, so its maps are taken once at
+It is stated once with cvxpy (Parameters e_0 and the torque rows' bound; DPP), which checks it is a convex QP and
+canonicalises it; the canonical data is affine in the parameters, so its maps are taken once at
 construction, and in the loop only the constraint bounds change: OSQP's own `update` and
 `solve`, warm-started from the previous wingbeat's solution (cvxpy's per-solve overhead would
 exceed the solve). `solve_cvxpy()` solves the same problem through cvxpy (another solver), as
@@ -60,6 +65,7 @@ class LinearMPC(Controller):
                  position: bool = True, input_weight: float = 3.0, torque_steps: int = 2,
                  torque_phases: int = 32, torque_margin: float = 0.95,
                  torque_window: float = 0.5, integral: bool = False,
+                 torque_target: float | None = 0.98, max_torque_rounds: int = 3,
                  slack_weight: float = 1e4, osqp_settings: dict | None = None):
         if horizon < 1:
             raise ValueError(f"horizon = {horizon}; expected >= 1 wingbeat")
@@ -89,6 +95,9 @@ class LinearMPC(Controller):
         W = np.diag(Dv) @ (self.weights.R + B.T @ P @ B) @ np.diag(Dv)
 
         self.e0 = cp.Parameter(n, name="error")
+        # the torque rows' bound (fraction of the limit): torque_margin, lowered by the exact
+        # check in step() where the linear torque model was too optimistic
+        self.margin = cp.Parameter(name="torque_margin", value=torque_margin)
         c = cp.Variable(N * m, name="c")
         tq = design.torque
         n_t = min(torque_steps, N)
@@ -119,7 +128,7 @@ class LinearMPC(Controller):
                 v_prev = self.e0[prev] if j == 0 else V[(j - 1) * m:j * m]
                 u = u0 + Tv @ v_j + Tp @ v_prev
                 excess = slack[j] / slack_weight
-                cons.append(u <= torque_margin + excess)
+                cons.append(u <= self.margin + excess)
         cost = (cp.quad_form(c, np.kron(np.eye(N), W))
                 + cp.sum(slack) + cp.sum_squares(slack) / slack_weight)
         self.problem = cp.Problem(cp.Minimize(cost), cons)
@@ -128,13 +137,15 @@ class LinearMPC(Controller):
         self._c, self._slack, self._F0, self._Fc, self._m = c, slack, F0, Fc, m
         self._slack_weight, self._prev = slack_weight, prev
         self.torque_margin = torque_margin
+        self.torque_target, self.max_torque_rounds = torque_target, max_torque_rounds
         self._setup(osqp_settings or {})
         self.stats: list[dict] = []
 
     # --- the QP in OSQP form ---------------------------------------------------------------
 
-    def _data(self, e0):
-        self.e0.value = e0
+    def _data(self, theta):
+        """The canonical QP at the parameters theta = (e_0, torque margin)."""
+        self.e0.value, self.margin.value = theta[:-1], theta[-1]
         data, _, _ = self.problem.get_problem_data(cp.OSQP)
         A = sp.vstack([data["A"], data["F"]]).tocsc()
         l = np.concatenate([data["b"], -np.inf * np.ones(data["G"].shape)])
@@ -142,10 +153,10 @@ class LinearMPC(Controller):
         return data, A, l, u
 
     def _setup(self, settings: dict):
-        n = self.e0.size
+        n = self.e0.size + 1  # theta = (e_0, margin)
         data, A, l0, u0 = self._data(np.zeros(n))
-        # the bounds are affine in e_0 (cost and matrices are not touched by it): their map
-        # from unit changes of each entry, checked against a random e_0 below
+        # the bounds are affine in theta (cost and matrices are not touched by it): their map
+        # from unit changes of each entry, checked against a random theta below
         finite = np.isfinite(l0)
         cols = []
         for k in range(n):
@@ -174,34 +185,53 @@ class LinearMPC(Controller):
                           **opts)
         self.n_variables, self.n_constraints = A.shape[1], A.shape[0]
 
-    def _bounds(self, e0):
-        u = self._u0 + self._Gu @ e0
+    def _bounds(self, theta):
+        u = self._u0 + self._Gu @ theta
         return np.where(self._eq, u, self._l0), u
 
     def _error(self, estimate, reference):
         return self.lqr.error(estimate, reference)
 
     def step(self, estimate, reference=None):
+        """The first command of the QP's solution. With torque_target set, the generator's
+        exact torque of that command (TorqueModel.exact, at the model's phases, the previous
+        command known) is checked: where it exceeds torque_target x limit the linear torque
+        model was too optimistic (it is linearised at the orbit; beyond ~20 deg starts its
+        error exceeds the 5 % margin), and the QP is solved again, warm, with the torque
+        rows' bound lowered by the excess, at most max_torque_rounds times."""
         e0 = self._error(estimate, reference)
         self.lqr.advance(e0)
-        l, u = self._bounds(e0)
-        t0 = time.perf_counter()
-        self.solver.update(l=l, u=u)
-        res = self.solver.solve(raise_error=False)  # the status is checked below
-        wall = time.perf_counter() - t0
-        status = res.info.status
-        if status not in ("solved", "solved inaccurate"):
-            raise MPCError(f"OSQP: {status} after {res.info.iter} iterations (the QP has a "
-                           "solution for every start, so this is a solver failure)")
-        c = res.x[self._c_cols]
-        slack = res.x[self._s_cols] / self._slack_weight * self.design.torque.limit
-        v = (self._F0 @ e0 + self._Fc @ c)[:self._m]
         tq = self.design.torque
+        margin, wall, iterations = self.torque_margin, 0.0, 0
+        for rounds in range(1, self.max_torque_rounds + 1):
+            l, u = self._bounds(np.r_[e0, margin])
+            t0 = time.perf_counter()
+            self.solver.update(l=l, u=u)
+            res = self.solver.solve(raise_error=False)  # the status is checked below
+            wall += time.perf_counter() - t0
+            iterations += int(res.info.iter)
+            status = res.info.status
+            if status not in ("solved", "solved inaccurate"):
+                raise MPCError(f"OSQP: {status} after {res.info.iter} iterations (the QP has "
+                               "a solution for every start, so this is a solver failure)")
+            c = res.x[self._c_cols]
+            v = (self._F0 @ e0 + self._Fc @ c)[:self._m]
+            if self.torque_target is None or tq.exact is None:
+                exact = None
+                break
+            exact = float(np.abs(tq.exact(v, e0[self._prev]).full()).max())
+            excess = exact / tq.limit - self.torque_target
+            if excess <= 0 or rounds == self.max_torque_rounds:
+                break
+            margin -= excess
+        slack = res.x[self._s_cols] / self._slack_weight * tq.limit
         predicted = np.abs(tq.u0 + tq.Tv @ v + tq.Tp @ e0[self._prev]).max()
-        self.stats.append({"wall_s": wall, "iterations": int(res.info.iter), "status": status,
+        self.stats.append({"wall_s": wall, "iterations": iterations, "status": status,
                            "slack_Nm": float(np.max(slack)) if slack.size else 0.0,
                            "active": bool(np.max(np.abs(c)) > 1e-6),
-                           "predicted_torque_Nm": float(predicted)})
+                           "predicted_torque_Nm": float(predicted),
+                           "exact_torque_Nm": exact, "torque_rounds": rounds,
+                           "torque_margin": float(margin)})
         return v
 
     def reset(self):
@@ -217,11 +247,14 @@ class LinearMPC(Controller):
     def warm_start(self, x=None, y=None):
         self.solver.warm_start(x=x, y=y)
 
-    def solve_cvxpy(self, estimate, reference=None, solver: str = "CLARABEL") -> np.ndarray:
+    def solve_cvxpy(self, estimate, reference=None, solver: str = "CLARABEL",
+                    margin: float | None = None) -> np.ndarray:
         """The same problem solved through cvxpy (an interior-point solver by default): the
-        reference for the OSQP path."""
+        reference for the OSQP path. margin: the torque rows' bound (default torque_margin;
+        step() may have lowered it, stats[-1]["torque_margin"])."""
         e0 = self._error(estimate, reference)
         self.e0.value = e0
+        self.margin.value = self.torque_margin if margin is None else margin
         self.problem.solve(solver=solver)
         return (self._F0 @ e0 + self._Fc @ self._c.value)[:self._m]
 

@@ -517,7 +517,8 @@ def test_mpc_osqp_path_matches_cvxpy(design, mpc):
         s = deviation(design, **values)
         mpc.reset()
         v = mpc.step(s)
-        np.testing.assert_allclose(v / AXIS_SIZE, mpc.solve_cvxpy(s) / AXIS_SIZE, rtol=0,
+        reference = mpc.solve_cvxpy(s, margin=mpc.stats[-1]["torque_margin"])
+        np.testing.assert_allclose(v / AXIS_SIZE, reference / AXIS_SIZE, rtol=0,
                                    atol=1e-2, err_msg=str(values))
     mpc.reset()
 
@@ -531,7 +532,8 @@ def test_mpc_with_tight_tolerances_solves_the_same_problem_as_cvxpy(design):
         s = deviation(design, **values)
         tight.reset()
         v = tight.step(s)
-        np.testing.assert_allclose(v / AXIS_SIZE, tight.solve_cvxpy(s) / AXIS_SIZE, rtol=0,
+        reference = tight.solve_cvxpy(s, margin=tight.stats[-1]["torque_margin"])
+        np.testing.assert_allclose(v / AXIS_SIZE, reference / AXIS_SIZE, rtol=0,
                                    atol=1e-6, err_msg=str(values))
 
 
@@ -582,6 +584,40 @@ def test_mpc_predicted_torque_stays_within_the_limit_at_every_modelled_phase(des
     v = mpc.step(s)
     mpc.reset()
     assert np.max(np.abs(tq.u0 + tq.Tv @ v)) <= tq.limit
+
+
+def generator_peak_torque(design, v, v_previous, n_phase: int = 256) -> float:
+    """The wing-trajectory generator's peak commanded torque over a wingbeat for the command
+    v after v_previous, from the plant's own torque Function at n_phase phases (not through
+    the design's 32-phase torque model)."""
+    plant = design.model
+    u = plant.command(design.command(v), design.command(v_previous), 0.0)
+    T = design.period
+    return max(float(np.abs(plant.torque_function(u, plant.p0, j * T / n_phase).full()).max())
+               for j in range(n_phase))
+
+
+def test_mpc_exact_torque_check_keeps_a_large_start_inside_the_limit(design):
+    """From 30 deg of roll and pitch the linear torque model (linearised at the orbit) is too
+    optimistic for the second wingbeat, whose command follows a large first one: the plain
+    QP's command needs more than the limit from the generator (10.5 of 10 uN m in a flight).
+    With the exact check the re-solved command stays inside it at 256 phases, and the check
+    lowered the torque rows' bound to get there."""
+    start = deviation(design, roll=math.radians(30), pitch=math.radians(30))
+    previous = design.index([f"{a}_previous" for a in design.axes])
+    limit = design.torque.limit
+    peaks = {}
+    for name, target in (("plain", None), ("checked", 0.98)):
+        mpc = LinearMPC(design, position=True, input_weight=3.0, torque_target=target)
+        v1 = mpc.step(start)
+        s = start.copy()
+        s[previous] = v1  # the body still at the start: the first command barely acts on it
+        v2 = mpc.step(s)
+        peaks[name] = generator_peak_torque(design, v2, v1)
+        stats = mpc.stats[-1]
+    assert peaks["plain"] > limit
+    assert peaks["checked"] <= limit
+    assert stats["torque_rounds"] > 1 and stats["torque_margin"] < 0.95
 
 
 def test_mpc_solves_starts_one_after_another_with_a_reset_between(design):

@@ -62,10 +62,11 @@ ATTITUDE_TOL = math.radians(2.0)
 VELOCITY_TOL = 0.02
 POSITION_TOL = 2e-3
 # default input weights (ocp.lqr.bryson_weights): the LQR's keeps 5 + 5 deg inside the torque
-# limit with onboard feedback (30 did with the truth, but the filter's first corrections of a
-# start it has not seen are large and noisy: 10.3 of 10 uN m); the MPC, which has the limit as
-# a constraint, can be faster
-INPUT_WEIGHT = {"lqr": 50.0, "mpc": 3.0}
+# limit with every feedback (30 did with the truth, but the filter's first corrections of a
+# start it has not seen are large and noisy: 10.3 of 10 uN m onboard at 30, 10.2 with motion
+# capture at 50; 100 costs 7-13 ms of recovery); the MPC, which has the limit as a
+# constraint, can be faster
+INPUT_WEIGHT = {"lqr": 100.0, "mpc": 3.0}
 
 
 @dataclass

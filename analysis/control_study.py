@@ -48,7 +48,7 @@ from vifs_sym.sensors import make_sensors
 from .closed_loop import ONBOARD_SENSORS, ClosedLoop, Scenario
 
 PRESETS = ("blowfly_mfi", "drosophila", "bumblebee", "hawkmoth", "robobee")
-STUDY_WEIGHT = 30.0  # the stability table's (truth feedback; vifs fly's LQR uses 50, whose
+STUDY_WEIGHT = 30.0  # the stability table's (truth feedback; vifs fly's LQR uses 100, whose
 # margin the onboard filter's first, large corrections need: analysis.closed_loop.INPUT_WEIGHT)
 WEIGHT_GRID = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0)
 STABILITY_START = {"roll": math.radians(5), "pitch": math.radians(5)}

@@ -1,0 +1,346 @@
+"""Benchmark: the averaged model's phase quadrature, its error over the maneuver envelope and its cost.
+
+    python benchmarks/averaged_model.py [--species blowfly_mfi] [--points 300] [--seed 12]
+                                        [--reference 2048] [--compile 8,16] [--no-cost] [--no-accuracy]
+                                        [--json]
+
+The averaged model (vifs_sym.averaging) is the mean over one wingbeat of the full prescribed-
+kinematics model at a frozen body state. Its mean wrench (the rows of xdot_mean for the body's
+velocity and angular velocity are the mean wrench / mass and / inertia plus terms that do not
+depend on the phase, so their error is the wrench's) is measured here, at a seeded random sample
+of the envelope the maneuvers use, around the hover trim (ocp.trim.hover_trim):
+
+  body state    roll, pitch within 30 deg; each velocity component within 1 m/s; each rate within
+                20 rad/s (a fast yaw turn; the maneuvers allow 0.2 rad per wingbeat, 30 rad/s);
+                a second, gentle envelope: 0.25 m/s and 5 rad/s
+  controls      each of the 8 control parameters (vifs_sym.controls) around the hover's:
+                amplitude 15 deg, offset 10 deg, mid-stroke angle of attack 10 deg, rotation
+                timing 20 deg (the maneuvers' max_rotation_timing), inside control_bounds and
+                the stroke reach
+
+Accuracy: the error of each quadrature against the --reference-phase rectangle rule, per wrench
+component as a fraction of the weight (forces / m g, torques / m g L), max and RMS over the
+sample. Quadratures, each with n evaluations of the full model per wingbeat:
+
+  uniform           the rectangle rule over n equally spaced phases (the current model)
+  gauss-halfstroke  Gauss-Legendre, n/2 points on each half-stroke, split at the stroke
+                    reversals (phases 0 and 1/2 for every stroke shape: kinematics.py)
+  gauss-flip        Gauss-Legendre, n/6 points on each of six pieces split at the reversals and
+                    at each wing's rotation flips (rotation angle 0: phase -delta / 2 pi mod 1/2)
+  gauss-meanflip    Gauss-Legendre, n/4 points on each of four pieces split at the reversals and
+                    at the mean of the two wings' flips (the same pieces for symmetric timing)
+
+and two diagnostics: the reference's half (--reference / 2 phases) against it (a bound on the
+reference's own error: past the phases that resolve the 1 cm/s smoothing the rule converges
+fast), and the uniform
+rule with the rotational force switched off (c_hat = 0), which shows what limits the order.
+
+Cost: evaluation, Jacobian of xdot and Hessian of sum(xdot^2) w.r.t. (x, z) of the averaged
+dynamics (12 body states, 8 control parameters) with the uniform rule, as SX (the expanded
+graph: what the maneuver NLP uses) and MX (a map of the full model's SX Function over the
+phases), interpreted and compiled to C (vifs_sym.cache.compile_function, -O1: as fast as -O3 here
+at a fifth of the compile time), per point of a batch of 90 envelope points (one mapped call: a
+30-wingbeat maneuver's collocation points, and no Python overhead per point), as ratios to the
+16-phase SX model in the same process.
+The placement of the nodes does not change the cost: a quadrature of n nodes costs n model
+evaluations and the same derivative graph. Compiling takes ~10-20 s per function and n = 16
+(once; cached in VIFS_CACHE_DIR); --compile chooses the n that are compiled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import casadi as ca
+import numpy as np
+
+import vifs_sym as vs
+from vifs_sym.averaging import AveragedModel
+from vifs_sym.body import BODY
+from vifs_sym.cache import compile_function
+from vifs_sym.controls import ControlMap, control_bounds, stroke_extents
+
+NS = (8, 12, 16, 24, 32, 64)
+COMPONENTS = ("force_x", "force_y", "force_z", "torque_x", "torque_y", "torque_z")
+# half-widths of the sampled control box around the hover's (amplitude, offset, aoa_mid,
+# rotation_phase per wing), rad
+CONTROL_BOX = np.radians([15.0, 10.0, 10.0, 20.0] * 2)
+ENVELOPES = {"full": (1.0, 20.0), "gentle": (0.25, 5.0)}  # (m/s, rad/s) per component
+BATCH = 90  # points per timed call: a 30-wingbeat maneuver's collocation points
+
+
+def sample(ins, trim, n_points: int, speed: float, rate: float, rng) -> list[tuple]:
+    """n_points (x, u) pairs: body states and 12 kinematic parameters inside the envelope."""
+    cmap = ControlMap(trim.u)
+    lo, hi = control_bounds(ins)
+    pts = []
+    while len(pts) < n_points:
+        x = np.array(trim.x, float)
+        x[BODY.indices(["roll", "pitch"])] += rng.uniform(-1, 1, 2) * np.radians(30)
+        x[BODY.indices(["vx", "vy", "vz"])] = rng.uniform(-speed, speed, 3)
+        x[BODY.indices(["wx", "wy", "wz"])] = rng.uniform(-rate, rate, 3)
+        z = cmap.z_base + rng.uniform(-1, 1, len(CONTROL_BOX)) * CONTROL_BOX
+        if (np.any(z < lo) or np.any(z > hi)
+                or np.any(stroke_extents(z) > ins.limits.stroke_max)):
+            continue
+        pts.append((x, cmap.kinematics(z)))
+    return pts
+
+
+def gauss_pieces(breaks, k: int):
+    """Nodes and weights (phases in wingbeats) of k-point Gauss-Legendre on each piece."""
+    xg, wg = np.polynomial.legendre.leggauss(k)
+    a, b = np.asarray(breaks[:-1]), np.asarray(breaks[1:])
+    nodes = (a[:, None] + (b - a)[:, None] * (xg[None, :] + 1) / 2).ravel()
+    weights = ((b - a)[:, None] * wg[None, :] / 2).ravel()
+    return nodes, weights
+
+
+def rotation_flips(u) -> np.ndarray:
+    """The phases (in [0, 1/2)) where each wing's rotation angle crosses zero, and half a beat
+    later: tanh(C sin(2 pi tau + delta)) = 0 (kinematics.py)."""
+    delta = np.array([u[5], u[11]])  # rotation_phase of the left and right wing
+    return np.mod(-delta / (2 * np.pi), 0.5)
+
+
+QUADRATURES = {
+    "uniform": lambda u, n: (np.arange(n) / n, np.full(n, 1.0 / n)),
+    "gauss-halfstroke": lambda u, n: gauss_pieces([0.0, 0.5, 1.0], n // 2),
+    "gauss-flip": lambda u, n: gauss_pieces(
+        np.sort(np.r_[0.0, 0.5, rotation_flips(u), rotation_flips(u) + 0.5, 1.0]), n // 6),
+    "gauss-meanflip": lambda u, n: gauss_pieces(
+        np.sort(np.r_[0.0, 0.5, rotation_flips(u).mean() + np.r_[0, 0.5], 1.0]), n // 4),
+}
+# the n each quadrature is measured at (its pieces take equal numbers of points)
+QUADRATURE_NS = {"uniform": NS, "gauss-halfstroke": NS, "gauss-meanflip": NS,
+                 "gauss-flip": (12, 18, 24, 36, 48, 66)}
+
+
+class WrenchMeans:
+    """Weighted phase sums of the full model's wrench at a list of (x, u) points, scaled by the
+    weight (forces / m g, torques / m g L)."""
+
+    def __init__(self, ins, p=None):
+        self.model = vs.FlightModel(ins, drive="prescribed")
+        self.p = self.model.p0 if p is None else p
+        self.f = ins.kinematics.frequency
+        w = ins.weight
+        self.scale = np.r_[[w] * 3, [w * ins.wing.length] * 3]
+        self._maps: dict[int, ca.Function] = {}
+
+    def __call__(self, pts, rule) -> np.ndarray:
+        """(points, 6): rule(u) -> (phases, weights) per point."""
+        nodes = [rule(u) for _, u in pts]
+        k = sum(len(t) for t, _ in nodes)
+        if k not in self._maps:
+            self._maps[k] = self.model.function.map(k)
+        X = np.hstack([np.repeat(x[:, None], len(t), 1) for (x, _), (t, _) in zip(pts, nodes)])
+        U = np.hstack([np.repeat(u[:, None], len(t), 1) for (_, u), (t, _) in zip(pts, nodes)])
+        T = np.concatenate([t for t, _ in nodes]) / self.f
+        res = self._maps[k].call({"x": X, "u": U, "p": np.repeat(self.p[:, None], k, 1),
+                                  "t": T[None, :]})
+        wr = res["wrench"].full() / self.scale[:, None]
+        out, i = [], 0
+        for t, w in nodes:
+            out.append(wr[:, i:i + len(t)] @ w)
+            i += len(t)
+        return np.array(out)
+
+
+def error_stats(est, ref) -> dict:
+    e = np.abs(est - ref)
+    return {"max": e.max(axis=0).tolist(), "rms": np.sqrt((e**2).mean(axis=0)).tolist(),
+            "max_all": float(e.max()), "rms_all": float(np.sqrt((e**2).mean()))}
+
+
+def order(ns, rms) -> float:
+    """Least-squares slope of log(rms) against log(n): the convergence order (error ~ n^-p)."""
+    return float(-np.polyfit(np.log(ns), np.log(rms), 1)[0])
+
+
+def accuracy(ins, trim, n_points, seed, n_ref, log) -> dict:
+    out = {}
+    for env, (speed, rate) in ENVELOPES.items():
+        pts = sample(ins, trim, n_points, speed, rate, np.random.default_rng(seed))
+        means = WrenchMeans(ins)
+        t0 = time.perf_counter()
+        ref = means(pts, lambda u: QUADRATURES["uniform"](u, n_ref))
+        half = means(pts, lambda u: QUADRATURES["uniform"](u, n_ref // 2))
+        log(f"  {env}: reference {n_ref} and {n_ref // 2} phases at {n_points} points "
+            f"({time.perf_counter() - t0:.1f} s)")
+        res = {"reference_error": {**error_stats(half, ref), "n_half": n_ref // 2},
+               "quadratures": {}}
+        for q, rule in QUADRATURES.items():
+            rows = {}
+            for n in QUADRATURE_NS[q]:
+                rows[n] = error_stats(means(pts, lambda u, n=n, rule=rule: rule(u, n)), ref)
+            res["quadratures"][q] = rows
+        # the same without the rotational force (c_hat = 0): what limits the order
+        p = means.model.p0.copy()
+        p[means.model.param.index("c_hat")] = 0.0
+        no_rot = WrenchMeans(ins, p)
+        ref_nr = no_rot(pts, lambda u: QUADRATURES["uniform"](u, n_ref))
+        res["uniform_without_rotational_force"] = {
+            n: error_stats(no_rot(pts, lambda u, n=n: QUADRATURES["uniform"](u, n)), ref_nr)
+            for n in NS}
+        out[env] = res
+    return out
+
+
+# --- cost ---------------------------------------------------------------------------------------
+
+def cost_functions(ins, cmap, n: int, kind: str) -> dict[str, ca.Function]:
+    """(x, z) -> xdot, its Jacobian, the Hessian of sum(xdot^2), for the n-phase uniform rule."""
+    if kind == "SX":
+        avg = AveragedModel(ins, n, cmap)
+        x, z = ca.SX.sym("x", BODY.size), ca.SX.sym("z", 8)
+        xdot = avg.dynamics(x, z, avg.p0, 0)
+    else:
+        full = vs.FlightModel(ins, drive="prescribed")
+        x, z = ca.MX.sym("x", BODY.size), ca.MX.sym("z", 8)
+        f = ins.kinematics.frequency
+        t = ca.DM(np.arange(n) / (n * f)).T
+        u = cmap.expr(z)
+        res = full.function.map(n).call({"x": ca.repmat(x, 1, n), "u": ca.repmat(u, 1, n),
+                                         "p": ca.repmat(ca.DM(full.p0), 1, n), "t": t})
+        xdot = ca.sum2(res["xdot"]) / n
+    w = ca.vertcat(x, z)
+    name = f"avg_cost_{kind}{n}"
+    return {"eval": ca.Function(f"{name}_eval", [x, z], [xdot]),
+            "jacobian": ca.Function(f"{name}_jac", [x, z], [ca.jacobian(xdot, w)]),
+            "hessian": ca.Function(f"{name}_hess", [x, z],
+                                   [ca.hessian(ca.sumsqr(xdot), w)[0]])}
+
+
+def per_point(fn, args, budget=0.3) -> float:
+    """Seconds per point of fn mapped over the columns of args (best of 3 spells)."""
+    fn(*args)
+    best = np.inf
+    for _ in range(3):
+        k, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < budget / 3:
+            fn(*args)
+            k += 1
+        best = min(best, (time.perf_counter() - t0) / k)
+    return best / args[0].shape[1]
+
+
+def cost(ins, trim, compiled_ns, log, batch=BATCH) -> dict:
+    """Per point of a batch of `batch` states and controls from the full envelope (what one
+    evaluation of a maneuver NLP's dynamics costs: 30 wingbeats x 3 collocation points), so
+    that Python's per-call overhead does not hide the model's cost."""
+    cmap = ControlMap(trim.u)
+    pts = sample(ins, trim, batch, *ENVELOPES["full"], np.random.default_rng(1))
+    args = (np.array([x for x, _ in pts]).T, np.array([cmap.controls(u) for _, u in pts]).T)
+    rows = {}
+    for n in NS:
+        for kind in ("SX", "MX"):
+            t0 = time.perf_counter()
+            fns = {k: f.map(batch) for k, f in cost_functions(ins, cmap, n, kind).items()}
+            row = {"build_s": time.perf_counter() - t0}
+            for what, fn in fns.items():
+                row[what] = per_point(fn, args)
+            if kind == "SX" and n in compiled_ns:
+                for what, fn in fns.items():
+                    t0 = time.perf_counter()
+                    c = compile_function(fn, ("-O1",))
+                    row[f"{what}_compile_s"] = time.perf_counter() - t0
+                    row[f"{what}_compiled"] = per_point(c, args)
+            rows[f"{kind}{n}"] = row
+            log(f"  cost {kind} n={n}: " + ", ".join(
+                f"{k} {v * 1e6:.3g} us" for k, v in row.items() if not k.endswith("_s")))
+    return rows
+
+
+# --- report -------------------------------------------------------------------------------------
+
+def print_accuracy(acc: dict) -> None:
+    for env, res in acc.items():
+        speed, rate = ENVELOPES[env]
+        r = res["reference_error"]
+        print(f"\n## Error over the {env} envelope (|v_i| <= {speed} m/s, |w_i| <= {rate} rad/s), "
+              f"fraction of the weight")
+        print(f"the reference's half ({r['n_half']} phases) against it: max {r['max_all']:.1e}, "
+              f"RMS {r['rms_all']:.1e}\n")
+        print("| quadrature | n | max all | RMS all | " + " | ".join(
+            f"{c} max/RMS" for c in COMPONENTS) + " |")
+        print("|---|---|---|---|" + "---|" * len(COMPONENTS))
+        tables = dict(res["quadratures"])
+        tables["uniform, no rotational force"] = res["uniform_without_rotational_force"]
+        for q, rows in tables.items():
+            for n, s in rows.items():
+                print(f"| {q} | {n} | {s['max_all']:.1e} | {s['rms_all']:.1e} | " + " | ".join(
+                    f"{a:.1e}/{b:.1e}" for a, b in zip(s["max"], s["rms"])) + " |")
+        print()
+        for q, rows in tables.items():
+            ns = [int(n) for n in rows]
+            print(f"convergence order of the RMS error, {q}: "
+                  f"{order(ns, [rows[n]['rms_all'] for n in rows]):.2f} (n = {ns[0]}..{ns[-1]})")
+
+
+def print_cost(rows: dict) -> None:
+    base = rows["SX16"]
+    print(f"\n## Cost per point (batches of {BATCH}), ratio to the 16-phase SX model")
+    print(f"SX16 interpreted: eval {base['eval'] * 1e6:.3g} us, Jacobian "
+          f"{base['jacobian'] * 1e6:.3g} us, Hessian {base['hessian'] * 1e6:.3g} us per point\n")
+    print("| model | build s | eval | Jacobian | Hessian | eval C | Jacobian C | Hessian C | "
+          "compile s (e/J/H) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, r in rows.items():
+        c = [f"{r[f'{w}_compiled'] / base[w]:.2f}" if f"{w}_compiled" in r else "-"
+             for w in ("eval", "jacobian", "hessian")]
+        comp = ("/".join(f"{r[f'{w}_compile_s']:.0f}" for w in ("eval", "jacobian", "hessian"))
+                if "eval_compile_s" in r else "-")
+        print(f"| {name} | {r['build_s']:.2f} | {r['eval'] / base['eval']:.2f} | "
+              f"{r['jacobian'] / base['jacobian']:.2f} | {r['hessian'] / base['hessian']:.2f} | "
+              + " | ".join(c) + f" | {comp} |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--species", default="blowfly_mfi")
+    ap.add_argument("--points", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=12)
+    ap.add_argument("--reference", type=int, default=2048)
+    ap.add_argument("--compile", default="8,16",
+                    help="comma-separated n whose SX functions are compiled ('' for none)")
+    ap.add_argument("--no-cost", action="store_true")
+    ap.add_argument("--no-accuracy", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        compiled_ns = {int(s) for s in a.compile.split(",") if s.strip()}
+    except ValueError:
+        print(f"--compile = {a.compile!r}; expected comma-separated integers", file=sys.stderr)
+        return 2
+    from ocp.trim import hover_trim
+
+    def log(s):
+        print(s, file=sys.stderr, flush=True)
+
+    ins = vs.Insect.preset(a.species)
+    trim = hover_trim(ins)
+    log(("" if a.no_accuracy else f"accuracy: {a.points} points per envelope, {len(NS)} n, "
+         f"{len(QUADRATURES)} quadratures (~1 min); ")
+        + ("" if a.no_cost else f"cost of {2 * len(NS)} models, compiled n = "
+           f"{sorted(compiled_ns)} (~30 s each the first time)"))
+    out = {"species": a.species, "points": a.points, "seed": a.seed}
+    if not a.no_accuracy:
+        out["accuracy"] = accuracy(ins, trim, a.points, a.seed, a.reference, log)
+    if not a.no_cost:
+        out["cost"] = cost(ins, trim, compiled_ns, log)
+    if a.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    if "accuracy" in out:
+        print_accuracy(out["accuracy"])
+    if "cost" in out:
+        print_cost(out["cost"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,8 +1,8 @@
-"""Benchmark: the averaged model's phase quadrature, its error over the maneuver envelope and its cost.
+"""Benchmark: the averaged model's phase quadrature, its error over the maneuver envelope, its cost.
 
     python benchmarks/averaged_model.py [--species blowfly_mfi] [--points 300] [--seed 12]
-                                        [--reference 2048] [--compile 8,16] [--no-cost] [--no-accuracy]
-                                        [--json]
+                                        [--reference 2048] [--compile 8,16] [--no-cost]
+                                        [--no-accuracy] [--json]
 
 The averaged model (vifs_sym.averaging) is the mean over one wingbeat of the full prescribed-
 kinematics model at a frozen body state. Its mean wrench (the rows of xdot_mean for the body's
@@ -137,8 +137,9 @@ class WrenchMeans:
         k = sum(len(t) for t, _ in nodes)
         if k not in self._maps:
             self._maps[k] = self.model.function.map(k)
-        X = np.hstack([np.repeat(x[:, None], len(t), 1) for (x, _), (t, _) in zip(pts, nodes)])
-        U = np.hstack([np.repeat(u[:, None], len(t), 1) for (_, u), (t, _) in zip(pts, nodes)])
+        both = list(zip(pts, nodes, strict=True))
+        X = np.hstack([np.repeat(x[:, None], len(t), 1) for (x, _), (t, _) in both])
+        U = np.hstack([np.repeat(u[:, None], len(t), 1) for (_, u), (t, _) in both])
         T = np.concatenate([t for t, _ in nodes]) / self.f
         res = self._maps[k].call({"x": X, "u": U, "p": np.repeat(self.p[:, None], k, 1),
                                   "t": T[None, :]})
@@ -273,7 +274,7 @@ def print_accuracy(acc: dict) -> None:
         for q, rows in tables.items():
             for n, s in rows.items():
                 print(f"| {q} | {n} | {s['max_all']:.1e} | {s['rms_all']:.1e} | " + " | ".join(
-                    f"{a:.1e}/{b:.1e}" for a, b in zip(s["max"], s["rms"])) + " |")
+                    f"{a:.1e}/{b:.1e}" for a, b in zip(s["max"], s["rms"], strict=True)) + " |")
         print()
         for q, rows in tables.items():
             ns = [int(n) for n in rows]

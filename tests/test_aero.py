@@ -412,3 +412,46 @@ def test_rotational_coefficient_vanishes_at_three_quarter_chord(blowfly):
     fn = aero.wing_aero_function(1)
     assert np.abs(_np(fn.call({**base, "wing": wing[:5] + [0.75]})["f_rotational"])).max() == 0
     assert np.abs(_np(fn.call({**base, "wing": wing})["f_rotational"])).max() > 1e-5
+
+
+def test_chord_velocity_closed_form(blowfly):
+    """u_chord, the air velocity along the chord at the centre of pressure: the flapping part
+    is r2 L phi' e_t . chord = r2 L phi' sin psi (the chord offset's velocity is normal to the
+    chord), a body velocity v adds v . chord with chord = cos psi e_z + sin psi e_t and
+    e_t = (cos phi, -+ sin phi, 0); and the rotational force turns over with its sign."""
+    wing = _wing_vector(blowfly)
+    w_ = blowfly.wing
+    rng = np.random.default_rng(4)
+    for side in (1, -1):
+        fn = aero.wing_aero_function(side)
+        for _ in range(5):
+            (phi, psi), dq = rng.uniform(-1.2, 1.2, 2), rng.uniform([-900, -3000], [900, 3000])
+            v = rng.uniform(-0.5, 0.5, 3)
+            e_t = np.array([np.cos(phi), -side * np.sin(phi), 0.0])
+            chord = np.cos(psi) * np.array([0, 0, 1.0]) + np.sin(psi) * e_t
+            res = fn.call({"q": [phi, psi], "dq": dq, "v": v, "w": [0, 0, 0],
+                           "root": [0, side * 1e-3, 1e-3], "wing": wing, "rho": 1.2})
+            expected = w_.r2 * w_.length * dq[0] * np.sin(psi) + v @ chord
+            assert abs(float(res["u_chord"]) - expected) < 1e-12 * (1 + abs(expected))
+            # the same wing with the chordwise flow reversed by a body velocity along the chord
+            flip = fn.call({"q": [phi, psi], "dq": dq, "v": v - 2 * expected * chord,
+                            "w": [0, 0, 0], "root": [0, side * 1e-3, 1e-3], "wing": wing,
+                            "rho": 1.2})
+            assert float(flip["u_chord"]) == pytest.approx(-expected, rel=1e-9, abs=1e-12)
+            if abs(expected) > 0.05:  # far from the 1 cm/s smoothing of the sign
+                r0, r1 = _np(res["f_rotational"]), _np(flip["f_rotational"])
+                assert r0 @ r1 < 0
+
+
+def test_model_chord_velocity_at_rest(blowfly):
+    """FlightModel.chord_velocity with the body at rest: r2 L phi' sin psi of each wing, from
+    the model's own wing angles and rates (outputs wing_q, wing_dq)."""
+    m = vs.FlightModel(blowfly, drive="prescribed")
+    f = blowfly.kinematics.frequency
+    for tau in (0.05, 0.3, 0.52, 0.81):
+        res = m.evaluate(t=tau / f)
+        uc = _np(m.chord_velocity(m.x0, m.u0, m.p0, tau / f))
+        q, dq = res["wing_q"], res["wing_dq"]
+        r = blowfly.wing.r2 * blowfly.wing.length
+        np.testing.assert_allclose(uc, [r * dq[0] * np.sin(q[1]), r * dq[2] * np.sin(q[3])],
+                                   rtol=1e-10, atol=1e-12)

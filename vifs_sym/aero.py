@@ -91,7 +91,9 @@ def wing_aero_function(side: int, coefficients: str = "deng2003", body_velocity:
     of pressure from the centre of mass), gen_force (the load on the wing's own coordinates,
     J^T force with J = d r_cp / d q: the stroke-hinge moment and the rotation-axis moment),
     aero_power (power the wing gives the air by its own motion, -gen_force . dq), aoa, speed,
-    lift (force along the stroke-plane normal), drag (force against a forward stroke, -f . e_t).
+    lift (force along the stroke-plane normal), drag (force against a forward stroke, -f . e_t),
+    u_chord (u_c: where it changes sign with |u| > 0 the rotational force jumps, which is what
+    limits the accuracy of wingbeat averages; vifs_sym.averaging).
     """
     if side not in (1, -1):
         raise ValueError(f"side = {side}; expected +1 (left) or -1 (right)")
@@ -136,8 +138,8 @@ def wing_aero_function(side: int, coefficients: str = "deng2003", body_velocity:
         f"wing_aero_{'left' if side > 0 else 'right'}",
         [q, dq, v, w, root, wing, rho],
         [force, f_normal, f_tangential, f_rot, r_cp, gen_force, -ca.dot(gen_force, dq),
-         alpha, speed, force[2], -ca.dot(force, e_t)],
+         alpha, speed, force[2], -ca.dot(force, e_t), u_c],
         ["q", "dq", "v", "w", "root", "wing", "rho"],
         ["force", "f_normal", "f_tangential", "f_rotational", "r_cp", "gen_force",
-         "aero_power", "aoa", "speed", "lift", "drag"],
+         "aero_power", "aoa", "speed", "lift", "drag", "u_chord"],
     )

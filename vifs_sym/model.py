@@ -11,6 +11,8 @@
   hinge torques, actuator torques, angles of attack), plus `y`, all outputs stacked as
   `output_layout` says;
 - `dynamics(x, u, p, t)` -> xdot, the right-hand side the integrators use;
+- `chord_velocity(x, u, p, t)` -> the chordwise air velocity u_c of each wing's centre of
+  pressure (left, right; aero.py): the rotational force jumps where it changes sign;
 - layouts `state`, `input`, `param`, `output` that name every entry of x, u, p, y.
 
 u is the 12 kinematic parameters of kinematics_layout() (prescribed) or the four actuator inputs
@@ -153,7 +155,7 @@ class FlightModel:
 
         force_b, torque_b = ca.SX.zeros(3), ca.SX.zeros(3)
         out = {k: [] for k, _ in OUTPUTS}
-        wing_xdot = []
+        wing_xdot, u_chord = [], []
         p_aero, p_act = 0, 0
         for i, (_, side) in enumerate(WINGS):
             if self.drive == "prescribed":
@@ -191,6 +193,7 @@ class FlightModel:
             out["hinge_torque"] += [gen[0], gen[1]]
             out["actuator_torque"] += [u_w[0], u_w[1]]
             out["aoa"].append(a["aoa"])
+            u_chord.append(a["u_chord"])
         out["wrench"] = [force_b, torque_b]
         out["aero_power"] = [p_aero]
         out["actuator_power"] = [p_act]
@@ -215,6 +218,12 @@ class FlightModel:
         outs = [ca.vertcat(*out[k]) for k, _ in OUTPUTS] + sensor_y
         names = [k for k, _ in OUTPUTS] + [s.name for s in self.sensors]
         y = ca.vertcat(*outs)
+        # not an output in y (no layout changes): where these change sign with the wing moving
+        # through the air the rotational force jumps, and the phases where that happens bound
+        # the accuracy of any fixed-phase wingbeat average (vifs_sym.averaging)
+        self.chord_velocity = ca.Function("chord_velocity", [x, u, p, t],
+                                          [ca.vertcat(*u_chord)], ["x", "u", "p", "t"],
+                                          ["u_chord"])
         return ca.Function(
             f"vifs_{self.drive}", [x, u, p, t], [xdot, *outs, y],
             ["x", "u", "p", "t"], ["xdot", *names, "y"],

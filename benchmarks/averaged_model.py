@@ -29,6 +29,10 @@ sample. Quadratures, each with n evaluations of the full model per wingbeat:
                     at each wing's rotation flips (rotation angle 0: phase -delta / 2 pi mod 1/2)
   gauss-meanflip    Gauss-Legendre, n/4 points on each of four pieces split at the reversals and
                     at the mean of the two wings' flips (the same pieces for symmetric timing)
+  gauss-located     Gauss-Legendre split at the reversals and at the phases where either wing's
+                    chordwise air velocity u_c changes sign (FlightModel.chord_velocity, found
+                    numerically: FlowReversals), about n points in all, in proportion to the
+                    pieces' lengths; numerical only, to show what a model split there gains
 
 and two diagnostics: the reference's half (--reference / 2 phases) against it (a bound on the
 reference's own error: past the phases that resolve the 1 cm/s smoothing the rule converges
@@ -106,17 +110,74 @@ def rotation_flips(u) -> np.ndarray:
     return np.mod(-delta / (2 * np.pi), 0.5)
 
 
+def proportional_pieces(breaks, n: int):
+    """Gauss-Legendre on each piece with points in proportion to its length (at least one):
+    about n in all."""
+    breaks = np.asarray(breaks)
+    lengths = np.diff(breaks)
+    k = 1 + np.floor(lengths * max(n - len(lengths), 0) + 0.5).astype(int)
+    parts = [gauss_pieces([a, b], int(kk)) for a, b, kk in zip(breaks[:-1], breaks[1:], k,
+                                                               strict=True)]
+    return np.concatenate([t for t, _ in parts]), np.concatenate([w for _, w in parts])
+
+
+class FlowReversals:
+    """The phases (in [0, 1)) where either wing's chordwise air velocity (FlightModel
+    .chord_velocity) changes sign, where the rotational force jumps: a scan of `grid` phases,
+    then bisection to 1e-12 of a beat. Numerical only (not differentiable): what a quadrature
+    split there would gain."""
+
+    def __init__(self, model, p, grid: int = 512):
+        self.model, self.p, self.grid = model, p, grid
+        self.f = float(p[model.param.index("frequency")])
+
+    def _uc(self, X, U, tau):
+        k = tau.size
+        return self.model.chord_velocity.map(k)(X, U, np.repeat(self.p[:, None], k, 1),
+                                                 tau[None, :] / self.f).full()
+
+    def __call__(self, pts) -> list[np.ndarray]:
+        g = self.grid
+        X = np.hstack([np.repeat(x[:, None], g, 1) for x, _ in pts])
+        U = np.hstack([np.repeat(u[:, None], g, 1) for _, u in pts])
+        tau = np.tile(np.arange(g) / g, len(pts))
+        val = self._uc(X, U, tau).reshape(2, len(pts), g)
+        nxt = np.roll(val, -1, axis=2)
+        wing, point, cell = np.nonzero(np.sign(val) != np.sign(nxt))
+        a, b = cell / g, (cell + 1) / g
+        fa = val[wing, point, cell]
+        Xb = np.array([pts[i][0] for i in point]).T
+        Ub = np.array([pts[i][1] for i in point]).T
+        for _ in range(30):  # 1/512 / 2^30: ~2e-12 of a beat
+            c = (a + b) / 2
+            fc = self._uc(Xb, Ub, c)[wing, np.arange(c.size)]
+            left = np.sign(fc) == np.sign(fa)
+            a, fa, b = np.where(left, c, a), np.where(left, fc, fa), np.where(left, b, c)
+        zeros = np.mod((a + b) / 2, 1.0)
+        return [zeros[point == i] for i in range(len(pts))]
+
+
+def located_rules(means, pts):
+    """(x, u, n) -> nodes and weights: Gauss-Legendre split at the stroke reversals and at the
+    phases where u_c changes sign (FlowReversals), points in proportion to the pieces' lengths."""
+    zeros = FlowReversals(means.model, means.p)(pts)
+    breaks = {id(u): np.sort(np.r_[0.0, 0.5, z, 1.0]) for (_, u), z in zip(pts, zeros,
+                                                                             strict=True)}
+    return lambda x, u, n: proportional_pieces(breaks[id(u)], n)
+
+
 QUADRATURES = {
-    "uniform": lambda u, n: (np.arange(n) / n, np.full(n, 1.0 / n)),
-    "gauss-halfstroke": lambda u, n: gauss_pieces([0.0, 0.5, 1.0], n // 2),
-    "gauss-flip": lambda u, n: gauss_pieces(
+    "uniform": lambda x, u, n: (np.arange(n) / n, np.full(n, 1.0 / n)),
+    "gauss-halfstroke": lambda x, u, n: gauss_pieces([0.0, 0.5, 1.0], n // 2),
+    "gauss-flip": lambda x, u, n: gauss_pieces(
         np.sort(np.r_[0.0, 0.5, rotation_flips(u), rotation_flips(u) + 0.5, 1.0]), n // 6),
-    "gauss-meanflip": lambda u, n: gauss_pieces(
+    "gauss-meanflip": lambda x, u, n: gauss_pieces(
         np.sort(np.r_[0.0, 0.5, rotation_flips(u).mean() + np.r_[0, 0.5], 1.0]), n // 4),
+    "gauss-located": None,  # made per sample: located_rules
 }
 # the n each quadrature is measured at (its pieces take equal numbers of points)
 QUADRATURE_NS = {"uniform": NS, "gauss-halfstroke": NS, "gauss-meanflip": NS,
-                 "gauss-flip": (12, 18, 24, 36, 48, 66)}
+                 "gauss-flip": (12, 18, 24, 36, 48, 66), "gauss-located": NS}
 
 
 class WrenchMeans:
@@ -132,8 +193,9 @@ class WrenchMeans:
         self._maps: dict[int, ca.Function] = {}
 
     def __call__(self, pts, rule) -> np.ndarray:
-        """(points, 6): rule(u) -> (phases, weights) per point."""
-        nodes = [rule(u) for _, u in pts]
+        """(points, 6): rule(x, u) -> (phases, weights) per point."""
+        nodes = [rule(x, u) for x, u in pts]
+        self.nodes_used = [len(t) for t, _ in nodes]
         k = sum(len(t) for t, _ in nodes)
         if k not in self._maps:
             self._maps[k] = self.model.function.map(k)
@@ -168,25 +230,28 @@ def accuracy(ins, trim, n_points, seed, n_ref, log) -> dict:
         pts = sample(ins, trim, n_points, speed, rate, np.random.default_rng(seed))
         means = WrenchMeans(ins)
         t0 = time.perf_counter()
-        ref = means(pts, lambda u: QUADRATURES["uniform"](u, n_ref))
-        half = means(pts, lambda u: QUADRATURES["uniform"](u, n_ref // 2))
+        ref = means(pts, lambda x, u: QUADRATURES["uniform"](x, u, n_ref))
+        half = means(pts, lambda x, u: QUADRATURES["uniform"](x, u, n_ref // 2))
         log(f"  {env}: reference {n_ref} and {n_ref // 2} phases at {n_points} points "
             f"({time.perf_counter() - t0:.1f} s)")
         res = {"reference_error": {**error_stats(half, ref), "n_half": n_ref // 2},
                "quadratures": {}}
         for q, rule in QUADRATURES.items():
+            rule = rule or located_rules(means, pts)
             rows = {}
             for n in QUADRATURE_NS[q]:
-                rows[n] = error_stats(means(pts, lambda u, n=n, rule=rule: rule(u, n)), ref)
+                est = means(pts, lambda x, u, n=n, rule=rule: rule(x, u, n))
+                rows[n] = {**error_stats(est, ref), "nodes": [min(means.nodes_used),
+                                                              max(means.nodes_used)]}
             res["quadratures"][q] = rows
         # the same without the rotational force (c_hat = 0): what limits the order
         p = means.model.p0.copy()
         p[means.model.param.index("c_hat")] = 0.0
         no_rot = WrenchMeans(ins, p)
-        ref_nr = no_rot(pts, lambda u: QUADRATURES["uniform"](u, n_ref))
+        ref_nr = no_rot(pts, lambda x, u: QUADRATURES["uniform"](x, u, n_ref))
         res["uniform_without_rotational_force"] = {
-            n: error_stats(no_rot(pts, lambda u, n=n: QUADRATURES["uniform"](u, n)), ref_nr)
-            for n in NS}
+            n: error_stats(no_rot(pts, lambda x, u, n=n: QUADRATURES["uniform"](x, u, n)),
+                           ref_nr) for n in NS}
         out[env] = res
     return out
 
@@ -266,14 +331,17 @@ def print_accuracy(acc: dict) -> None:
               f"fraction of the weight")
         print(f"the reference's half ({r['n_half']} phases) against it: max {r['max_all']:.1e}, "
               f"RMS {r['rms_all']:.1e}\n")
-        print("| quadrature | n | max all | RMS all | " + " | ".join(
+        print("| quadrature | n | nodes | max all | RMS all | " + " | ".join(
             f"{c} max/RMS" for c in COMPONENTS) + " |")
-        print("|---|---|---|---|" + "---|" * len(COMPONENTS))
+        print("|---|---|---|---|---|" + "---|" * len(COMPONENTS))
         tables = dict(res["quadratures"])
         tables["uniform, no rotational force"] = res["uniform_without_rotational_force"]
         for q, rows in tables.items():
             for n, s in rows.items():
-                print(f"| {q} | {n} | {s['max_all']:.1e} | {s['rms_all']:.1e} | " + " | ".join(
+                nodes = s.get("nodes", [n, n])
+                used = f"{nodes[0]}" if nodes[0] == nodes[1] else f"{nodes[0]}-{nodes[1]}"
+                print(f"| {q} | {n} | {used} | {s['max_all']:.1e} | {s['rms_all']:.1e} | "
+                      + " | ".join(
                     f"{a:.1e}/{b:.1e}" for a, b in zip(s["max"], s["rms"], strict=True)) + " |")
         print()
         for q, rows in tables.items():

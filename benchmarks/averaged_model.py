@@ -31,8 +31,9 @@ sample. Quadratures, each with n evaluations of the full model per wingbeat:
                     at the mean of the two wings' flips (the same pieces for symmetric timing)
   gauss-located     Gauss-Legendre split at the reversals and at the phases where either wing's
                     chordwise air velocity u_c changes sign (FlightModel.chord_velocity, found
-                    numerically: FlowReversals), about n points in all, in proportion to the
-                    pieces' lengths; numerical only, to show what a model split there gains
+                    numerically), about n points in all, in proportion to the pieces' lengths
+                    (vifs_sym.averaging.located_wingbeat_means); numbers, not yet a
+                    differentiable model
 
 and two diagnostics: the reference's half (--reference / 2 phases) against it (a bound on the
 reference's own error: past the phases that resolve the 1 cm/s smoothing the rule converges
@@ -62,7 +63,12 @@ import casadi as ca
 import numpy as np
 
 import vifs_sym as vs
-from vifs_sym.averaging import AveragedModel
+from vifs_sym.averaging import (
+    AveragedModel,
+    flow_reversals,
+    gauss_legendre_pieces,
+    located_phase_rule,
+)
 from vifs_sym.body import BODY
 from vifs_sym.cache import compile_function
 from vifs_sym.controls import ControlMap, control_bounds, stroke_extents
@@ -94,15 +100,6 @@ def sample(ins, trim, n_points: int, speed: float, rate: float, rng) -> list[tup
     return pts
 
 
-def gauss_pieces(breaks, k: int):
-    """Nodes and weights (phases in wingbeats) of k-point Gauss-Legendre on each piece."""
-    xg, wg = np.polynomial.legendre.leggauss(k)
-    a, b = np.asarray(breaks[:-1]), np.asarray(breaks[1:])
-    nodes = (a[:, None] + (b - a)[:, None] * (xg[None, :] + 1) / 2).ravel()
-    weights = ((b - a)[:, None] * wg[None, :] / 2).ravel()
-    return nodes, weights
-
-
 def rotation_flips(u) -> np.ndarray:
     """The phases (in [0, 1/2)) where each wing's rotation angle crosses zero, and half a beat
     later: tanh(C sin(2 pi tau + delta)) = 0 (kinematics.py)."""
@@ -110,68 +107,21 @@ def rotation_flips(u) -> np.ndarray:
     return np.mod(-delta / (2 * np.pi), 0.5)
 
 
-def proportional_pieces(breaks, n: int):
-    """Gauss-Legendre on each piece with points in proportion to its length (at least one):
-    about n in all."""
-    breaks = np.asarray(breaks)
-    lengths = np.diff(breaks)
-    k = 1 + np.floor(lengths * max(n - len(lengths), 0) + 0.5).astype(int)
-    parts = [gauss_pieces([a, b], int(kk)) for a, b, kk in zip(breaks[:-1], breaks[1:], k,
-                                                               strict=True)]
-    return np.concatenate([t for t, _ in parts]), np.concatenate([w for _, w in parts])
-
-
-class FlowReversals:
-    """The phases (in [0, 1)) where either wing's chordwise air velocity (FlightModel
-    .chord_velocity) changes sign, where the rotational force jumps: a scan of `grid` phases,
-    then bisection to 1e-12 of a beat. Numerical only (not differentiable): what a quadrature
-    split there would gain."""
-
-    def __init__(self, model, p, grid: int = 512):
-        self.model, self.p, self.grid = model, p, grid
-        self.f = float(p[model.param.index("frequency")])
-
-    def _uc(self, X, U, tau):
-        k = tau.size
-        return self.model.chord_velocity.map(k)(X, U, np.repeat(self.p[:, None], k, 1),
-                                                 tau[None, :] / self.f).full()
-
-    def __call__(self, pts) -> list[np.ndarray]:
-        g = self.grid
-        X = np.hstack([np.repeat(x[:, None], g, 1) for x, _ in pts])
-        U = np.hstack([np.repeat(u[:, None], g, 1) for _, u in pts])
-        tau = np.tile(np.arange(g) / g, len(pts))
-        val = self._uc(X, U, tau).reshape(2, len(pts), g)
-        nxt = np.roll(val, -1, axis=2)
-        wing, point, cell = np.nonzero(np.sign(val) != np.sign(nxt))
-        a, b = cell / g, (cell + 1) / g
-        fa = val[wing, point, cell]
-        Xb = np.array([pts[i][0] for i in point]).T
-        Ub = np.array([pts[i][1] for i in point]).T
-        for _ in range(30):  # 1/512 / 2^30: ~2e-12 of a beat
-            c = (a + b) / 2
-            fc = self._uc(Xb, Ub, c)[wing, np.arange(c.size)]
-            left = np.sign(fc) == np.sign(fa)
-            a, fa, b = np.where(left, c, a), np.where(left, fc, fa), np.where(left, b, c)
-        zeros = np.mod((a + b) / 2, 1.0)
-        return [zeros[point == i] for i in range(len(pts))]
-
-
 def located_rules(means, pts):
-    """(x, u, n) -> nodes and weights: Gauss-Legendre split at the stroke reversals and at the
-    phases where u_c changes sign (FlowReversals), points in proportion to the pieces' lengths."""
-    zeros = FlowReversals(means.model, means.p)(pts)
-    breaks = {id(u): np.sort(np.r_[0.0, 0.5, z, 1.0]) for (_, u), z in zip(pts, zeros,
-                                                                             strict=True)}
-    return lambda x, u, n: proportional_pieces(breaks[id(u)], n)
+    """(x, u, n) -> nodes and weights: vifs_sym.averaging.located_phase_rule at the flow
+    reversals of each point."""
+    X, U = np.array([x for x, _ in pts]).T, np.array([u for _, u in pts]).T
+    reversals = flow_reversals(means.model, X, U, means.p)
+    by_point = {id(u): r for (_, u), r in zip(pts, reversals, strict=True)}
+    return lambda x, u, n: located_phase_rule(by_point[id(u)], n)
 
 
 QUADRATURES = {
     "uniform": lambda x, u, n: (np.arange(n) / n, np.full(n, 1.0 / n)),
-    "gauss-halfstroke": lambda x, u, n: gauss_pieces([0.0, 0.5, 1.0], n // 2),
-    "gauss-flip": lambda x, u, n: gauss_pieces(
+    "gauss-halfstroke": lambda x, u, n: gauss_legendre_pieces([0.0, 0.5, 1.0], n // 2),
+    "gauss-flip": lambda x, u, n: gauss_legendre_pieces(
         np.sort(np.r_[0.0, 0.5, rotation_flips(u), rotation_flips(u) + 0.5, 1.0]), n // 6),
-    "gauss-meanflip": lambda x, u, n: gauss_pieces(
+    "gauss-meanflip": lambda x, u, n: gauss_legendre_pieces(
         np.sort(np.r_[0.0, 0.5, rotation_flips(u).mean() + np.r_[0, 0.5], 1.0]), n // 4),
     "gauss-located": None,  # made per sample: located_rules
 }

@@ -1,9 +1,13 @@
 """Wingbeat averages of a prescribed-kinematics model at a frozen body state.
 
 With the body state held fixed over one wingbeat, every output of the model is a periodic
-function of time, and its mean is a quadrature over n equally spaced phases. For a periodic
-integrand this rectangle rule is spectrally accurate: the error falls like the Fourier
-coefficients of order n of the integrand.
+function of time, and its mean is a quadrature over n equally spaced phases. For a smooth
+periodic integrand this rectangle rule is spectrally accurate: the error falls like the Fourier
+coefficients of order n of the integrand. Once the body moves (or the rotation timing leaves the
+stroke reversal) the rotational force jumps where a wing's chordwise air velocity changes sign,
+and every fixed-phase rule converges like 1/n; `located_wingbeat_means` splits the wingbeat
+there (numerically) and converges fast (docs/design-notes.md, "Averaged model: quadrature and
+cost").
 
 `AveragedModel` is the averaged model as an object (the one definition of it): trim,
 linearisation, maneuvers and the Simulator all take it.
@@ -110,6 +114,106 @@ class AveragedModel:
                                   "u": self.u0 if u is None else u,
                                   "p": self.p0 if p is None else p, "t": 0.0})
         return {k: v.full().ravel() for k, v in res.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Wingbeat means split at the rotational force's jumps (numerical)
+#
+# Once the body moves, the integrand has near-jumps: the rotational force ~ w_a |u| sgn(u_c)
+# turns over where the chordwise air velocity u_c of a wing changes sign while the wing still
+# moves through the air, at phases that move with the body state and the controls. A
+# fixed-phase rule then converges only like 1/n (uniform, or Gauss on fixed pieces alike);
+# Gauss-Legendre on the pieces between those phases converges fast
+# (benchmarks/averaged_model.py, docs/design-notes.md). Found numerically here, so these means
+# are numbers, not CasADi expressions: a reference, not yet a model for a derivative-based NLP.
+
+
+def gauss_legendre_pieces(breaks, counts) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights of counts[i]-point Gauss-Legendre on each piece [breaks[i],
+    breaks[i + 1]]: a quadrature of the whole interval."""
+    breaks = np.asarray(breaks, float)
+    counts = np.broadcast_to(np.asarray(counts, int), (breaks.size - 1,))
+    if breaks.size < 2 or np.any(np.diff(breaks) < 0) or np.any(counts < 1):
+        raise ValueError(f"breaks = {breaks.tolist()}, counts = {counts.tolist()}; expected "
+                         "non-decreasing breaks and at least one point per piece")
+    nodes, weights = [], []
+    for a, b, k in zip(breaks[:-1], breaks[1:], counts, strict=True):
+        xg, wg = np.polynomial.legendre.leggauss(int(k))
+        nodes.append(a + (b - a) * (xg + 1) / 2)
+        weights.append(wg * (b - a) / 2)
+    return np.concatenate(nodes), np.concatenate(weights)
+
+
+def proportional_counts(breaks, n: int) -> np.ndarray:
+    """Points per piece in proportion to its length, at least one, about n in all."""
+    lengths = np.diff(np.asarray(breaks, float))
+    return 1 + np.floor(lengths * max(n - lengths.size, 0) + 0.5).astype(int)
+
+
+def flow_reversals(model, X, U, p, grid: int = 512, iterations: int = 30) -> list[np.ndarray]:
+    """Per column of X (states) and U (inputs): the phases in [0, 1) of a wingbeat where either
+    wing's chordwise air velocity (FlightModel.chord_velocity) changes sign, at a frozen body
+    state: a scan of `grid` phases, then bisection (to 2^-iterations of a grid cell). Pairs of
+    sign changes closer than a grid cell are missed; their piece, and its error, is that short.
+    There may be none: u_c ~ U sin(rotation) + (body velocity) . chord changes sign only
+    between a stroke reversal and the rotation flip near it, unless the body's motion lifts it
+    off zero there."""
+    if model.drive != "prescribed":
+        raise ValueError("flow reversals at a frozen state need drive='prescribed'")
+    X, U = np.atleast_2d(np.asarray(X, float).T).T, np.atleast_2d(np.asarray(U, float).T).T
+    p = np.asarray(p, float)
+    f = float(p[model.param.index("frequency")])
+    n_pts = X.shape[1]
+
+    def u_chord(Xs, Us, tau):
+        k = tau.size
+        return model.chord_velocity.map(k)(Xs, Us, np.repeat(p[:, None], k, 1),
+                                           tau[None, :] / f).full()
+
+    tau = np.tile(np.arange(grid) / grid, n_pts)
+    val = u_chord(np.repeat(X, grid, 1), np.repeat(U, grid, 1), tau).reshape(2, n_pts, grid)
+    wing, point, cell = np.nonzero(np.sign(val) != np.sign(np.roll(val, -1, axis=2)))
+    a, b, fa = cell / grid, (cell + 1) / grid, val[wing, point, cell]
+    Xb, Ub = X[:, point], U[:, point]
+    for _ in range(iterations if point.size else 0):
+        c = (a + b) / 2
+        fc = u_chord(Xb, Ub, c)[wing, np.arange(c.size)]
+        same = np.sign(fc) == np.sign(fa)
+        a, fa, b = np.where(same, c, a), np.where(same, fc, fa), np.where(same, b, c)
+    zeros = np.mod((a + b) / 2, 1.0)
+    return [np.sort(zeros[point == i]) for i in range(n_pts)]
+
+
+def located_phase_rule(reversals, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Phases (in wingbeats) and weights: Gauss-Legendre on the pieces between the stroke
+    reversals (phases 0 and 1/2 for every stroke shape: kinematics.py) and the flow reversals,
+    about n points in all, in proportion to the pieces' lengths."""
+    breaks = np.unique(np.r_[0.0, 0.5, np.asarray(reversals, float), 1.0])
+    # the two wings of a symmetric wingbeat share their reversals, the stroke reversal is one
+    breaks = breaks[np.r_[True, np.diff(breaks) > 1e-9]]
+    breaks[-1] = 1.0
+    return gauss_legendre_pieces(breaks, proportional_counts(breaks, n))
+
+
+def located_wingbeat_means(model, X, U, p, n: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """(Y_mean (ny x N), XDOT_mean (nx x N)): wingbeat means at a frozen body state per column
+    of X and U, by located_phase_rule with about n model evaluations each (32: within ~1e-3 of
+    the weight of the converged mean over the maneuver envelope, where the 128-phase rectangle
+    rule is within ~1e-2)."""
+    X, U = np.atleast_2d(np.asarray(X, float).T).T, np.atleast_2d(np.asarray(U, float).T).T
+    p = np.asarray(p, float)
+    f = float(p[model.param.index("frequency")])
+    rules = [located_phase_rule(r, n) for r in flow_reversals(model, X, U, p)]
+    k = [t.size for t, _ in rules]
+    col = np.repeat(np.arange(X.shape[1]), k)
+    tau = np.concatenate([t for t, _ in rules])
+    res = model.function.map(tau.size).call({"x": X[:, col], "u": U[:, col],
+                                             "p": np.repeat(p[:, None], tau.size, 1),
+                                             "t": tau[None, :] / f})
+    w = np.concatenate([w for _, w in rules])
+    Y, XDOT = res["y"].full() * w, res["xdot"].full() * w
+    bounds = np.r_[0, np.cumsum(k)]
+    return (np.add.reduceat(Y, bounds[:-1], axis=1), np.add.reduceat(XDOT, bounds[:-1], axis=1))
 
 
 def phase_samples(model, x, u, p, n_phase: int = 256):

@@ -126,7 +126,7 @@ QUADRATURES = {
     "gauss-located": None,  # made per sample: located_rules
 }
 # the n each quadrature is measured at (its pieces take equal numbers of points)
-QUADRATURE_NS = {"uniform": NS, "gauss-halfstroke": NS, "gauss-meanflip": NS,
+QUADRATURE_NS = {"uniform": NS + (128,), "gauss-halfstroke": NS, "gauss-meanflip": NS,
                  "gauss-flip": (12, 18, 24, 36, 48, 66), "gauss-located": NS}
 
 

@@ -150,14 +150,14 @@ def proportional_counts(breaks, n: int) -> np.ndarray:
     return 1 + np.floor(lengths * max(n - lengths.size, 0) + 0.5).astype(int)
 
 
-def flow_reversals(model, X, U, p, grid: int = 512, iterations: int = 30) -> list[np.ndarray]:
+def flow_reversals(model, X, U, p, grid: int = 512, iterations: int = 20) -> list[np.ndarray]:
     """Per column of X (states) and U (inputs): the phases in [0, 1) of a wingbeat where either
     wing's chordwise air velocity (FlightModel.chord_velocity) changes sign, at a frozen body
-    state: a scan of `grid` phases, then bisection (to 2^-iterations of a grid cell). Pairs of
-    sign changes closer than a grid cell are missed; their piece, and its error, is that short.
-    There may be none: u_c ~ U sin(rotation) + (body velocity) . chord changes sign only
-    between a stroke reversal and the rotation flip near it, unless the body's motion lifts it
-    off zero there."""
+    state: a scan of `grid` phases, bisection (to 2^-iterations of a grid cell), then one step
+    of linear interpolation. Pairs of sign changes closer than a grid cell are missed; their
+    piece, and its error, is that short. There may be none: u_c ~ U sin(rotation) + (body
+    velocity) . chord changes sign only between a stroke reversal and the rotation flip near it,
+    unless the body's motion lifts it off zero there."""
     if model.drive != "prescribed":
         raise ValueError("flow reversals at a frozen state need drive='prescribed'")
     X, U = np.atleast_2d(np.asarray(X, float).T).T, np.atleast_2d(np.asarray(U, float).T).T
@@ -165,22 +165,27 @@ def flow_reversals(model, X, U, p, grid: int = 512, iterations: int = 30) -> lis
     f = float(p[model.param.index("frequency")])
     n_pts = X.shape[1]
 
-    def u_chord(Xs, Us, tau):
-        k = tau.size
-        return model.chord_velocity.map(k)(Xs, Us, np.repeat(p[:, None], k, 1),
-                                           tau[None, :] / f).full()
+    def sampler(Xs, Us):  # one mapped Function per batch size: building one costs more than
+        k = Xs.shape[1]   # evaluating it here
+        fn, P = model.chord_velocity.map(k), np.repeat(p[:, None], k, 1)
+        return lambda tau: fn(Xs, Us, P, tau[None, :] / f).full()
 
     tau = np.tile(np.arange(grid) / grid, n_pts)
-    val = u_chord(np.repeat(X, grid, 1), np.repeat(U, grid, 1), tau).reshape(2, n_pts, grid)
+    val = sampler(np.repeat(X, grid, 1), np.repeat(U, grid, 1))(tau).reshape(2, n_pts, grid)
     wing, point, cell = np.nonzero(np.sign(val) != np.sign(np.roll(val, -1, axis=2)))
-    a, b, fa = cell / grid, (cell + 1) / grid, val[wing, point, cell]
-    Xb, Ub = X[:, point], U[:, point]
-    for _ in range(iterations if point.size else 0):
+    if point.size == 0:
+        return [np.zeros(0) for _ in range(n_pts)]
+    a, b = cell / grid, (cell + 1) / grid
+    fa, fb = val[wing, point, cell], val[wing, point, (cell + 1) % grid]
+    at = sampler(X[:, point], U[:, point])
+    rows = np.arange(point.size)
+    for _ in range(iterations):
         c = (a + b) / 2
-        fc = u_chord(Xb, Ub, c)[wing, np.arange(c.size)]
+        fc = at(c)[wing, rows]
         same = np.sign(fc) == np.sign(fa)
-        a, fa, b = np.where(same, c, a), np.where(same, fc, fa), np.where(same, b, c)
-    zeros = np.mod((a + b) / 2, 1.0)
+        a, fa = np.where(same, c, a), np.where(same, fc, fa)
+        b, fb = np.where(same, b, c), np.where(same, fb, fc)
+    zeros = np.mod(a + (b - a) * fa / (fa - fb), 1.0)  # linear interpolation in the bracket
     return [np.sort(zeros[point == i]) for i in range(n_pts)]
 
 
@@ -199,7 +204,8 @@ def located_wingbeat_means(model, X, U, p, n: int = 32) -> tuple[np.ndarray, np.
     """(Y_mean (ny x N), XDOT_mean (nx x N)): wingbeat means at a frozen body state per column
     of X and U, by located_phase_rule with about n model evaluations each (32: within ~1e-3 of
     the weight of the converged mean over the maneuver envelope, where the 128-phase rectangle
-    rule is within ~1e-2)."""
+    rule is within ~1e-2). Locating the reversals (flow_reversals' scan of 512 phases of
+    chord_velocity) costs more than the evaluations: ~4x the 128-phase rule in all."""
     X, U = np.atleast_2d(np.asarray(X, float).T).T, np.atleast_2d(np.asarray(U, float).T).T
     p = np.asarray(p, float)
     f = float(p[model.param.index("frequency")])

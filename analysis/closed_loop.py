@@ -9,9 +9,12 @@ Between wingbeats, from Python:
    motion-capture sample, where there is one, is the simulated position `latency` before the
    boundary, interpolated between the integrator's steps, plus noise;
 2. the Kalman filter (ocp.kalman) corrects and predicts the state deviation from the hover orbit
-   (feedback "truth" skips 1-2 and uses the simulated state itself);
-3. the controller (ocp.lqr.LQR or ocp.mpc.LinearMPC) gives the next wingbeat's control axes,
-   the generator turns them into the torque waveform, the thorax saturates it at the limit.
+   (feedback "truth" skips 1-2 and uses the simulated state itself); by default its prediction
+   is the nominal vehicle's own wingbeat from the prior (`predict`: the readings and the next
+   state), its gain the Riccati recursion from a prior of the start;
+3. the controller (ocp.lqr.LQR or ocp.mpc.LinearMPC) gives the next wingbeat's control axes
+   (with integral action on the position where motion capture feeds it back), the generator
+   turns them into the torque waveform, the thorax saturates it at the limit.
 
 The controller and the filter are designed on the nominal vehicle (ocp.design.design_model);
 the simulated vehicle may differ (`mismatch`: mass, inertia, thorax quality factor and resonance,

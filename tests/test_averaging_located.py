@@ -14,6 +14,7 @@ import pytest
 
 import vifs_sym as vs
 from vifs_sym.averaging import (
+    AveragedModel,
     flow_reversals,
     gauss_legendre_pieces,
     located_phase_rule,
@@ -129,3 +130,104 @@ def test_symmetric_hover(blowfly, trim):
     g = blowfly.environment.gravity
     assert XDOT[BODY.index("vz"), 0] == pytest.approx(wrench["force_z"] / blowfly.body.mass - g,
                                                       abs=1e-9 * g)
+
+
+# --- the differentiable located model (AveragedModel(quadrature="located")) -------------------
+
+def _located_model(blowfly):
+    return AveragedModel(blowfly, 24, quadrature="located")
+
+
+def _rectangle_xdot(m, x, u, n=2048):
+    f = float(m.p0[m.param.index("frequency")])
+    t = np.arange(n) / (n * f)
+    res = m.full.function.map(n).call({"x": np.repeat(x[:, None], n, 1),
+                                       "u": np.repeat(u[:, None], n, 1),
+                                       "p": np.repeat(m.p0[:, None], n, 1), "t": t[None, :]})
+    return res["xdot"].full().mean(axis=1), res["y"].full().mean(axis=1)
+
+
+def test_located_model_against_the_converged_rectangle_rule(blowfly, trim):
+    """24 points, one SX Function for every point (its rule vector a parameter): within the
+    2.2e-3 of the weight that located_wingbeat_means at ~24 points reached over the full
+    envelope (docs/design-notes.md), at the moving points and at hover, where the 24-phase
+    rectangle rule is off by more; the rule located at the point itself gives the numerical
+    located means (the same breaks and points)."""
+    m = _located_model(blowfly)
+    scale = np.r_[[blowfly.weight] * 3, [blowfly.weight * blowfly.wing.length] * 3]
+    idx = m.output.indices(WRENCH)
+    worst_uniform = 0.0
+    for x, u in [(trim.x, trim.u)] + _moving_points(trim):
+        y = m.evaluate(x, u)["y"]
+        _, y_ref = _rectangle_xdot(m, np.asarray(x, float), np.asarray(u, float))
+        assert np.abs((y - y_ref)[idx] / scale).max() < 2.2e-3
+        coarse = phase_samples(m.full, x, u, m.p0, 24)[1].mean(axis=0)
+        worst_uniform = max(worst_uniform, np.abs((coarse - y_ref)[idx] / scale).max())
+    assert worst_uniform > 5e-3
+    x, u = _moving_points(trim)[1]
+    Y, _ = located_wingbeat_means(m.full, x, u, m.p0, n=24)
+    np.testing.assert_allclose(m.evaluate(x, u)["y"][idx], Y[idx, 0], rtol=0,
+                               atol=1e-12 * blowfly.weight)
+
+
+def test_located_model_jacobian(blowfly, trim):
+    """The Jacobian of xdot w.r.t. (x, u) at a fixed rule (located at the point): it agrees
+    with central differences of the same Function (steps 1e-3; the integrand is smoothed over
+    1 cm/s, so curvature leaves ~1e-4) and with central differences of the 2048-phase
+    rectangle rule (steps 1e-2 m/s, rad/s, rad: wide enough to average its sawtooth; measured
+    2-3e-3), both as a fraction of the largest entry of the velocity and rate rows."""
+    import casadi as ca
+
+    m = _located_model(blowfly)
+    x, u, p, t, r = m.function.sx_in()
+    xdot = m.dynamics(x, u, p, t, r)
+    J = ca.Function("J", [x, u, p, r], [ca.jacobian(xdot, ca.vertcat(x, u))])
+    F = ca.Function("F", [x, u, p, r], [xdot])
+    rows = BODY.indices(["vx", "vy", "vz", "wx", "wy", "wz"])
+    nx = m.nx
+    for x0, u0 in _moving_points(trim)[:2]:
+        R = m.rule(x0, u0)
+        Ja = J(x0, u0, m.p0, R).full()[rows]
+        z0 = np.r_[x0, u0]
+        J_self, J_ref = np.zeros_like(Ja), np.zeros_like(Ja)
+
+        def own(z, R=R):
+            return F(z[:nx], z[nx:], m.p0, R).full().ravel()
+
+        def converged(z):
+            return _rectangle_xdot(m, z[:nx], z[nx:])[0]
+
+        for k in range(z0.size):
+            for h, out, fn in ((1e-3, J_self, own), (1e-2, J_ref, converged)):
+                e = np.zeros(z0.size)
+                e[k] = h
+                out[:, k] = (fn(z0 + e) - fn(z0 - e))[rows] / (2 * h)
+        scale = np.abs(Ja).max()
+        assert np.abs(Ja - J_self).max() < 1e-3 * scale
+        assert np.abs(Ja - J_ref).max() < 1e-2 * scale
+
+
+def test_located_model_hover_and_options(blowfly, trim):
+    """At the hover trim the located model balances the weight (lift = weight within 1e-3, the
+    rule's error; no lateral wrench); the default model is the uniform rule, unchanged; bad
+    options are refused with the option named."""
+    m = _located_model(blowfly)
+    y = m.evaluate(trim.x, trim.u)["y"]
+    W = blowfly.weight
+    wrench = dict(zip(WRENCH, y[m.output.indices(WRENCH)], strict=True))
+    assert wrench["force_z"] / W == pytest.approx(1.0, abs=1e-3)
+    for k in ("force_y", "torque_x", "torque_z"):
+        assert abs(wrench[k]) < 1e-9 * W
+    default = AveragedModel(blowfly, 16)
+    assert default.quadrature == "uniform" and default.drive == "averaged16"
+    assert default.function.n_in() == 4
+    with pytest.raises(ValueError, match="quadrature = 'gauss'"):
+        AveragedModel(blowfly, 16, quadrature="gauss")
+    with pytest.raises(ValueError, match="uniform"):
+        default.rule(trim.x, trim.u)
+    small = AveragedModel(blowfly, 8, quadrature="located", max_reversals=0)
+    with pytest.raises(ValueError, match="max_reversals = 0"):
+        small.rule(np.array([x for x, _ in _moving_points(trim)]).T,
+                   np.array([u for _, u in _moving_points(trim)]).T)
+    with pytest.raises(ValueError, match="n_phase = 8"):
+        AveragedModel(blowfly, 8, quadrature="located", max_reversals=12)

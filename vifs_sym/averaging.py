@@ -67,16 +67,29 @@ class AveragedModel:
     controls: None, the input is the 12 kinematic parameters; a vifs_sym.controls.ControlMap,
     the input is its 8 control parameters (the shapes held at its base wingbeat), u0 its base.
     n_phase: phases of the quadrature (spectrally accurate at hover, algebraic once the body
-    moves; see the module docstring)."""
+    moves; see the module docstring).
+    quadrature: "uniform" (the rectangle rule over n_phase phases; the default) or "located":
+    n_phase Gauss-Legendre points on the pieces between the stroke reversals and the flow
+    reversals (the phases where a wing's chordwise air velocity changes sign), a smooth SX
+    function of (x, u, p) and of a rule vector (input "rule", after "t") that the caller
+    computes at a reference point with `rule` and refreshes between solves. Each flow reversal
+    of the rule is moved to the local state by one Newton step on u_c, so the means follow the
+    state and controls to first order (LocatedRule). max_reversals (located only): the most
+    flow reversals a rule holds (unused slots are zero-length pieces without points)."""
 
-    def __init__(self, insect, n_phase: int = 48, controls=None):
+    def __init__(self, insect, n_phase: int = 48, controls=None, quadrature: str = "uniform",
+                 max_reversals: int = 12):
         from .controls import control_layout
         from .kinematics import kinematics_layout
         from .model import FlightModel
 
+        if quadrature not in ("uniform", "located"):
+            raise ValueError(f"quadrature = {quadrature!r}; expected 'uniform' or 'located'")
         self.full = FlightModel(insect, drive="prescribed")
         self.insect, self.n_phase, self.controls = insect, n_phase, controls
-        self.drive = f"averaged{n_phase}" + ("z" if controls is not None else "")
+        self.quadrature = quadrature
+        kind = "averaged" if quadrature == "uniform" else "located"
+        self.drive = f"{kind}{n_phase}" + ("z" if controls is not None else "")
         self.state = self.full.state
         self.input = kinematics_layout() if controls is None else control_layout()
         self.param, self.output = self.full.param, self.full.output
@@ -86,19 +99,47 @@ class AveragedModel:
         x = ca.SX.sym("x", self.state.size)
         u, p, t = ca.SX.sym("u", self.input.size), ca.SX.sym("p", self.param.size), ca.SX.sym("t")
         kin = u if controls is None else controls.expr(u)
-        Y, XDOT = phase_sample_function(self.full, n_phase)(x, kin, p)
+        args, names = [x, u, p, t], ["x", "u", "p", "t"]
+        if quadrature == "uniform":
+            self.located = None
+            Y, XDOT = phase_sample_function(self.full, n_phase)(x, kin, p)
+            y_mean, xdot = phase_mean(Y), phase_mean(XDOT)
+            sample_in, sample_names = [x, u, p], ["x", "u", "p"]
+        else:
+            self.located = LocatedRule(n_phase, max_reversals)
+            r = ca.SX.sym("rule", self.located.size)
+            Y, XDOT, W = self.located.samples(self.full, x, kin, p, r)
+            y_mean, xdot = Y @ W, XDOT @ W
+            args, names = args + [r], names + ["rule"]
+            sample_in, sample_names = [x, u, p, r], ["x", "u", "p", "rule"]
         # (x, u, p) -> the outputs and state derivatives at the n_phase phases (columns), for
         # constraints that must hold at every phase (the torque limit), not only on average
-        self.samples = ca.Function(f"averaged_samples_{n_phase}", [x, u, p], [Y, XDOT],
-                                   ["x", "u", "p"], ["Y", "XDOT"])
-        y_mean, xdot = phase_mean(Y), phase_mean(XDOT)
-        args, names = [x, u, p, t], ["x", "u", "p", "t"]
-        self.function = ca.Function(f"averaged_{n_phase}", args, [xdot, y_mean], names,
+        self.samples = ca.Function(f"{kind}_samples_{n_phase}", sample_in, [Y, XDOT],
+                                   sample_names, ["Y", "XDOT"])
+        self.function = ca.Function(f"{kind}_{n_phase}", args, [xdot, y_mean], names,
                                     ["xdot", "y"])
-        self.dynamics = ca.Function(f"averaged_dynamics_{n_phase}", args, [xdot], names,
+        self.dynamics = ca.Function(f"{kind}_dynamics_{n_phase}", args, [xdot], names,
                                     ["xdot"])
-        self.y_function = ca.Function(f"averaged_outputs_{n_phase}", args, [y_mean], names,
+        self.y_function = ca.Function(f"{kind}_outputs_{n_phase}", args, [y_mean], names,
                                       ["y"])
+
+    def rule(self, x=None, u=None, p=None) -> np.ndarray:
+        """The located model's rule vector at the reference point(s) (x, u) (defaults x0, u0,
+        p0; columns for several points: a matrix with one rule per column): the flow reversals
+        found numerically (flow_reversals) and the points spread over the pieces. Numbers,
+        not an expression: refresh it between solves."""
+        if self.located is None:
+            raise ValueError("rule() is for quadrature='located'; this model is 'uniform'")
+        p = self.p0 if p is None else np.asarray(p, float)
+        X = np.asarray(self.x0 if x is None else x, float)
+        U = np.asarray(self.u0 if u is None else u, float)
+        one = X.ndim == 1
+        X, U = np.atleast_2d(X.T).T, np.atleast_2d(U.T).T
+        if self.controls is not None:
+            U = np.column_stack([self.controls.kinematics(z) for z in U.T])
+        found = flow_reversals(self.full, X, U, p, wings=True)
+        R = np.column_stack([self.located.vector(tau, w) for tau, w in found])
+        return R[:, 0] if one else R
 
     @property
     def nx(self) -> int:
@@ -108,11 +149,16 @@ class AveragedModel:
     def nu(self) -> int:
         return self.input.size
 
-    def evaluate(self, x=None, u=None, p=None) -> dict[str, np.ndarray]:
-        """xdot and the mean outputs y at one point (defaults x0, u0, p0), as NumPy arrays."""
-        res = self.function.call({"x": self.x0 if x is None else x,
-                                  "u": self.u0 if u is None else u,
-                                  "p": self.p0 if p is None else p, "t": 0.0})
+    def evaluate(self, x=None, u=None, p=None, rule=None) -> dict[str, np.ndarray]:
+        """xdot and the mean outputs y at one point (defaults x0, u0, p0), as NumPy arrays.
+        rule (located only): the rule vector; None, the one located at this point."""
+        x = self.x0 if x is None else x
+        u = self.u0 if u is None else u
+        p = self.p0 if p is None else p
+        args = {"x": x, "u": u, "p": p, "t": 0.0}
+        if self.located is not None:
+            args["rule"] = self.rule(x, u, p) if rule is None else rule
+        res = self.function.call(args)
         return {k: v.full().ravel() for k, v in res.items()}
 
 
@@ -150,14 +196,16 @@ def proportional_counts(breaks, n: int) -> np.ndarray:
     return 1 + np.floor(lengths * max(n - lengths.size, 0) + 0.5).astype(int)
 
 
-def flow_reversals(model, X, U, p, grid: int = 512, iterations: int = 20) -> list[np.ndarray]:
+def flow_reversals(model, X, U, p, grid: int = 512, iterations: int = 20,
+                   wings: bool = False) -> list:
     """Per column of X (states) and U (inputs): the phases in [0, 1) of a wingbeat where either
     wing's chordwise air velocity (FlightModel.chord_velocity) changes sign, at a frozen body
     state: a scan of `grid` phases, bisection (to 2^-iterations of a grid cell), then one step
     of linear interpolation. Pairs of sign changes closer than a grid cell are missed; their
     piece, and its error, is that short. There may be none: u_c ~ U sin(rotation) + (body
     velocity) . chord changes sign only between a stroke reversal and the rotation flip near it,
-    unless the body's motion lifts it off zero there."""
+    unless the body's motion lifts it off zero there.
+    wings: also the wing of each (0 left, 1 right): a list of (phases, wings) pairs."""
     if model.drive != "prescribed":
         raise ValueError("flow reversals at a frozen state need drive='prescribed'")
     X, U = np.atleast_2d(np.asarray(X, float).T).T, np.atleast_2d(np.asarray(U, float).T).T
@@ -174,7 +222,8 @@ def flow_reversals(model, X, U, p, grid: int = 512, iterations: int = 20) -> lis
     val = sampler(np.repeat(X, grid, 1), np.repeat(U, grid, 1))(tau).reshape(2, n_pts, grid)
     wing, point, cell = np.nonzero(np.sign(val) != np.sign(np.roll(val, -1, axis=2)))
     if point.size == 0:
-        return [np.zeros(0) for _ in range(n_pts)]
+        none = np.zeros(0)
+        return [(none, none.astype(int)) if wings else none for _ in range(n_pts)]
     a, b = cell / grid, (cell + 1) / grid
     fa, fb = val[wing, point, cell], val[wing, point, (cell + 1) % grid]
     at = sampler(X[:, point], U[:, point])
@@ -186,7 +235,12 @@ def flow_reversals(model, X, U, p, grid: int = 512, iterations: int = 20) -> lis
         a, fa = np.where(same, c, a), np.where(same, fc, fa)
         b, fb = np.where(same, b, c), np.where(same, fb, fc)
     zeros = np.mod(a + (b - a) * fa / (fa - fb), 1.0)  # linear interpolation in the bracket
-    return [np.sort(zeros[point == i]) for i in range(n_pts)]
+    out = []
+    for i in range(n_pts):
+        order = np.argsort(zeros[point == i], kind="stable")
+        out.append((zeros[point == i][order], wing[point == i][order]) if wings
+                   else zeros[point == i][order])
+    return out
 
 
 def located_phase_rule(reversals, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -220,6 +274,118 @@ def located_wingbeat_means(model, X, U, p, n: int = 32) -> tuple[np.ndarray, np.
     Y, XDOT = res["y"].full() * w, res["xdot"].full() * w
     bounds = np.r_[0, np.cumsum(k)]
     return (np.add.reduceat(Y, bounds[:-1], axis=1), np.add.reduceat(XDOT, bounds[:-1], axis=1))
+
+
+class LocatedRule:
+    """The differentiable located quadrature: n Gauss-Legendre points on the pieces between
+    breaks at the stroke reversals (0, 1/2, 1) and at up to max_reversals flow reversals, with
+    a structure that does not depend on where the breaks are or how many there are.
+
+    The rule is a parameter vector (`vector` makes it at a reference point), in this order:
+      phase (B = max_reversals + 3): the breaks at the reference, in order, first 0 and last 1;
+             unused slots are copies of 0 right after the first (zero-length pieces)
+      kind (B): 0 a fixed break (stroke reversal, unused slot), 1 or 2 a flow reversal of the
+             left or right wing
+      piece, s, omega (n each): for each point, the piece [b_i, b_i+1] it lies on, its place in
+             the piece (0..1) and its Gauss weight per unit length
+    The expression moves each flow reversal b to the local state by one Newton step on that
+    wing's u_c, b = tau0 - u_c(tau0) / u_c'(tau0) (the step damped: u_c u_c' / (u_c'^2 +
+    eps^2), then saturated smoothly at 1/64 of a wingbeat, so a near-tangency or a far point
+    cannot throw a break across the wingbeat), and places the points and weights from the moved
+    breaks: at the reference point the breaks are the located zeros and, by the implicit
+    function theorem, their first derivatives are exact. Pieces keep their order and point
+    counts: a break moved past its neighbour makes a piece of negative length, which still
+    telescopes to the whole wingbeat (the weights always sum to one), only less accurately.
+    Every piece with a flow reversal at an end gets at least one point, even when it has zero
+    length at the reference (the two wings' coinciding reversals at symmetric hover), so that
+    its length's first derivative is in the means; the other points go to the pieces in
+    proportion to their lengths (largest remainder: exactly n)."""
+
+    STEP_EPS = 1e-2  # m/s per wingbeat: u_c' is ~10-100 m/s per wingbeat at a flow reversal
+    STEP_MAX = 1 / 64  # wingbeats: a Newton step never moves a break further
+
+    def __init__(self, n: int, max_reversals: int):
+        if n < max_reversals + 2:
+            raise ValueError(f"n_phase = {n}; expected >= max_reversals + 2 = "
+                             f"{max_reversals + 2} (a point on every piece)")
+        if max_reversals < 0:
+            raise ValueError(f"max_reversals = {max_reversals}; expected >= 0")
+        self.n, self.max_reversals = n, max_reversals
+        self.breaks = max_reversals + 3
+        self.size = 2 * self.breaks + 3 * n
+
+    def vector(self, reversals, wings) -> np.ndarray:
+        """The rule at a reference point from its flow reversals (phases in [0, 1)) and their
+        wings (0 left, 1 right), as flow_reversals(..., wings=True) gives them."""
+        reversals = np.asarray(reversals, float)
+        wings = np.asarray(wings, int)
+        # a zero of u_c on a scan phase is two sign changes for flow_reversals (+ to 0, 0 to
+        # -): at the body at rest, at the stroke reversals; one break of that wing is enough
+        order = np.lexsort((reversals, wings))
+        reversals, wings = reversals[order], wings[order]
+        keep = np.r_[True, (np.diff(reversals) > 1e-9) | (np.diff(wings) != 0)][:wings.size]
+        reversals, wings = reversals[keep], wings[keep]
+        k = reversals.size
+        if k > self.max_reversals:
+            raise ValueError(f"{k} flow reversals at the reference point; max_reversals = "
+                             f"{self.max_reversals} (build the model with a larger one)")
+        phase = np.r_[0.5, reversals]
+        kind = np.r_[0, wings + 1]
+        order = np.argsort(phase, kind="stable")
+        pad = self.max_reversals - k
+        phase = np.r_[0.0, np.zeros(pad), phase[order], 1.0]
+        kind = np.r_[0, np.zeros(pad, int), kind[order], 0]
+        lengths = np.diff(phase)
+        live = (kind[:-1] > 0) | (kind[1:] > 0) | (lengths > 0)
+        counts = live.astype(int)
+        extra = self.n - counts.sum()
+        share = np.where(live, lengths, 0.0)
+        share = extra * share / share.sum()
+        counts += np.floor(share).astype(int)
+        rest = self.n - counts.sum()
+        counts[np.argsort(-(share - np.floor(share)), kind="stable")[:rest]] += 1
+        piece, s, omega = [], [], []
+        for i, c in enumerate(counts):
+            if c:
+                xg, wg = np.polynomial.legendre.leggauss(int(c))
+                piece.append(np.full(c, i))
+                s.append((xg + 1) / 2)
+                omega.append(wg / 2)
+        return np.concatenate([phase, kind, *map(np.concatenate, (piece, s, omega))])
+
+    def split(self, r):
+        """The parts of a rule vector (numbers or an expression): phase, kind, piece, s, omega."""
+        B, n = self.breaks, self.n
+        return (r[:B], r[B:2 * B], r[2 * B:2 * B + n], r[2 * B + n:2 * B + 2 * n],
+                r[2 * B + 2 * n:])
+
+    def samples(self, model, x, kin, p, r):
+        """(Y (ny x n), XDOT (nx x n), W (n)): the model's outputs and state derivatives at the
+        rule's points, moved to (x, kin, p), and their weights."""
+        phase, kind, piece, s, omega = self.split(r)
+        f = p[model.param.index("frequency")]
+        xs, us, ps = (ca.SX.sym(k, v.numel()) for k, v in (("x", x), ("u", kin), ("p", p)))
+        tau = ca.SX.sym("tau")
+        uc = model.chord_velocity(xs, us, ps, tau / ps[model.param.index("frequency")])
+        chord = ca.Function("chord_newton", [xs, us, ps, tau], [uc, ca.jacobian(uc, tau)])
+        breaks = [phase[0]]
+        for i in range(1, self.breaks - 1):  # the first and last are 0 and 1, fixed
+            g, dg = chord(x, kin, p, phase[i])
+            left, right = kind[i] == 1, kind[i] == 2
+            val, slope = left * g[0] + right * g[1], left * dg[0] + right * dg[1]
+            step = val * slope / (slope**2 + self.STEP_EPS**2)
+            breaks.append(phase[i] - self.STEP_MAX * ca.tanh(step / self.STEP_MAX))
+        breaks.append(phase[-1])
+        ys, xdots, ws = [], [], []
+        for j in range(self.n):
+            a = sum((piece[j] == i) * breaks[i] for i in range(self.breaks - 1))
+            b = sum((piece[j] == i) * breaks[i + 1] for i in range(self.breaks - 1))
+            res = model.function.call({"x": x, "u": kin, "p": p,
+                                       "t": (a + s[j] * (b - a)) / f})
+            ys.append(res["y"])
+            xdots.append(res["xdot"])
+            ws.append(omega[j] * (b - a))
+        return ca.horzcat(*ys), ca.horzcat(*xdots), ca.vertcat(*ws)
 
 
 def phase_samples(model, x, u, p, n_phase: int = 256):

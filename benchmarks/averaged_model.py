@@ -35,6 +35,13 @@ sample. Quadratures, each with n evaluations of the full model per wingbeat:
                     (vifs_sym.averaging.located_wingbeat_means); numbers, not yet a
                     differentiable model
 
+and the differentiable located model, AveragedModel(quadrature="located") (issue 12, step 2):
+the same pieces as one SX Function of (x, u, p, rule), its rule located at the point itself
+("located-model"), and located at a neighbouring point ("located-model, stale": the rule
+located at x - dx, u - du, |dv_i| <= 0.1 m/s, |dw_i| <= 2 rad/s, |dz_i| <= 2 deg, about what
+changes between two refreshes of a maneuver NLP's rules), its breaks moved to the point by the
+model's Newton step on u_c;
+
 and two diagnostics: the reference's half (--reference / 2 phases) against it (a bound on the
 reference's own error: past the phases that resolve the 1 cm/s smoothing the rule converges
 fast), and the uniform
@@ -47,6 +54,8 @@ phases), interpreted and compiled to C (vifs_sym.cache.compile_function, -O1: as
 at a fifth of the compile time), per point of a batch of 90 envelope points (one mapped call: a
 30-wingbeat maneuver's collocation points, and no Python overhead per point), as ratios to the
 16-phase SX model in the same process.
+The located model (n = 16, 24, 32) is timed the same way, its rule a parameter per point
+(located once per batch: the time per point is printed apart).
 The placement of the nodes does not change the cost: a quadrature of n nodes costs n model
 evaluations and the same derivative graph. Compiling takes ~10-20 s per function and n = 16
 (once; cached in VIFS_CACHE_DIR); --compile chooses the n that are compiled.
@@ -79,6 +88,8 @@ COMPONENTS = ("force_x", "force_y", "force_z", "torque_x", "torque_y", "torque_z
 # rotation_phase per wing), rad
 CONTROL_BOX = np.radians([15.0, 10.0, 10.0, 20.0] * 2)
 ENVELOPES = {"full": (1.0, 20.0), "gentle": (0.25, 5.0)}  # (m/s, rad/s) per component
+LOCATED_NS = (16, 24, 32)  # points of the differentiable located model
+STALE = (0.1, 2.0, np.radians(2.0))  # m/s, rad/s, rad: the rule's offset in "stale"
 BATCH = 90  # points per timed call: a 30-wingbeat maneuver's collocation points
 
 
@@ -194,6 +205,8 @@ def accuracy(ins, trim, n_points, seed, n_ref, log) -> dict:
                 rows[n] = {**error_stats(est, ref), "nodes": [min(means.nodes_used),
                                                               max(means.nodes_used)]}
             res["quadratures"][q] = rows
+        res["located_model"], res["located_model_stale"] = located_model_errors(
+            ins, trim, pts, ref, means.scale, np.random.default_rng(seed + 1))
         # the same without the rotational force (c_hat = 0): what limits the order
         p = means.model.p0.copy()
         p[means.model.param.index("c_hat")] = 0.0
@@ -206,14 +219,44 @@ def accuracy(ins, trim, n_points, seed, n_ref, log) -> dict:
     return out
 
 
+def located_model_errors(ins, trim, pts, ref, scale, rng) -> tuple[dict, dict]:
+    """Errors of AveragedModel(quadrature="located") against ref: its rule located at each
+    point, and located at a neighbouring point (STALE)."""
+    X = np.array([x for x, _ in pts]).T
+    U = np.array([u for _, u in pts]).T
+    cmap = ControlMap(trim.u)
+    Z = np.column_stack([cmap.controls(u) for u in U.T])
+    dX = np.zeros_like(X)
+    dX[BODY.indices(["vx", "vy", "vz"])] = rng.uniform(-1, 1, (3, X.shape[1])) * STALE[0]
+    dX[BODY.indices(["wx", "wy", "wz"])] = rng.uniform(-1, 1, (3, X.shape[1])) * STALE[1]
+    U_near = np.column_stack([cmap.kinematics(z) for z in
+                              (Z - rng.uniform(-1, 1, Z.shape) * STALE[2]).T])
+    exact, stale = {}, {}
+    for n in LOCATED_NS:
+        m = AveragedModel(ins, n, quadrature="located")
+        idx = m.output.indices(list(COMPONENTS))
+        fn = m.y_function.map(X.shape[1])
+        P = np.repeat(m.p0[:, None], X.shape[1], 1)
+        for rules, out in ((m.rule(X, U), exact), (m.rule(X - dX, U_near), stale)):
+            y = fn(X, U, P, 0, rules).full()[idx].T / scale
+            out[n] = error_stats(y, ref)
+    return exact, stale
+
+
 # --- cost ---------------------------------------------------------------------------------------
 
 def cost_functions(ins, cmap, n: int, kind: str) -> dict[str, ca.Function]:
     """(x, z) -> xdot, its Jacobian, the Hessian of sum(xdot^2), for the n-phase uniform rule."""
+    extra = []
     if kind == "SX":
         avg = AveragedModel(ins, n, cmap)
         x, z = ca.SX.sym("x", BODY.size), ca.SX.sym("z", 8)
         xdot = avg.dynamics(x, z, avg.p0, 0)
+    elif kind == "located":
+        avg = AveragedModel(ins, n, cmap, quadrature="located")
+        x, z = ca.SX.sym("x", BODY.size), ca.SX.sym("z", 8)
+        extra = [ca.SX.sym("rule", avg.located.size)]
+        xdot = avg.dynamics(x, z, avg.p0, 0, extra[0])
     else:
         full = vs.FlightModel(ins, drive="prescribed")
         x, z = ca.MX.sym("x", BODY.size), ca.MX.sym("z", 8)
@@ -225,9 +268,9 @@ def cost_functions(ins, cmap, n: int, kind: str) -> dict[str, ca.Function]:
         xdot = ca.sum2(res["xdot"]) / n
     w = ca.vertcat(x, z)
     name = f"avg_cost_{kind}{n}"
-    return {"eval": ca.Function(f"{name}_eval", [x, z], [xdot]),
-            "jacobian": ca.Function(f"{name}_jac", [x, z], [ca.jacobian(xdot, w)]),
-            "hessian": ca.Function(f"{name}_hess", [x, z],
+    return {"eval": ca.Function(f"{name}_eval", [x, z, *extra], [xdot]),
+            "jacobian": ca.Function(f"{name}_jac", [x, z, *extra], [ca.jacobian(xdot, w)]),
+            "hessian": ca.Function(f"{name}_hess", [x, z, *extra],
                                    [ca.hessian(ca.sumsqr(xdot), w)[0]])}
 
 
@@ -268,6 +311,19 @@ def cost(ins, trim, compiled_ns, log, batch=BATCH) -> dict:
             rows[f"{kind}{n}"] = row
             log(f"  cost {kind} n={n}: " + ", ".join(
                 f"{k} {v * 1e6:.3g} us" for k, v in row.items() if not k.endswith("_s")))
+    for n in LOCATED_NS:
+        t0 = time.perf_counter()
+        fns = {k: f.map(batch) for k, f in cost_functions(ins, cmap, n, "located").items()}
+        row = {"build_s": time.perf_counter() - t0}
+        avg = AveragedModel(ins, n, cmap, quadrature="located")
+        t0 = time.perf_counter()
+        rules = avg.rule(*args)
+        row["locate"] = (time.perf_counter() - t0) / batch
+        for what, fn in fns.items():
+            row[what] = per_point(fn, (*args, rules))
+        rows[f"located{n}"] = row
+        log(f"  cost located n={n}: " + ", ".join(
+            f"{k} {v * 1e6:.3g} us" for k, v in row.items() if not k.endswith("_s")))
     return rows
 
 
@@ -286,6 +342,8 @@ def print_accuracy(acc: dict) -> None:
         print("|---|---|---|---|---|" + "---|" * len(COMPONENTS))
         tables = dict(res["quadratures"])
         tables["uniform, no rotational force"] = res["uniform_without_rotational_force"]
+        tables["located-model"] = res["located_model"]
+        tables["located-model, stale"] = res["located_model_stale"]
         for q, rows in tables.items():
             for n, s in rows.items():
                 nodes = s.get("nodes", [n, n])
@@ -316,6 +374,10 @@ def print_cost(rows: dict) -> None:
         print(f"| {name} | {r['build_s']:.2f} | {r['eval'] / base['eval']:.2f} | "
               f"{r['jacobian'] / base['jacobian']:.2f} | {r['hessian'] / base['hessian']:.2f} | "
               + " | ".join(c) + f" | {comp} |")
+    for name, r in rows.items():
+        if "locate" in r:
+            print(f"\n{name}: locating its rules (numerically, once per refresh) "
+                  f"{r['locate'] * 1e6:.3g} us per point")
 
 
 def main(argv=None) -> int:

@@ -10,7 +10,9 @@ there (numerically) and converges fast (docs/design-notes.md, "Averaged model: q
 cost").
 
 `AveragedModel` is the averaged model as an object (the one definition of it): trim,
-linearisation, maneuvers and the Simulator all take it.
+linearisation, maneuvers and the Simulator all take it. Its option quadrature="located" is
+the located rule made differentiable (LocatedRule: breaks given at a reference point, moved to
+the local state by a Newton step on u_c); the uniform rule is the default.
 """
 
 from __future__ import annotations

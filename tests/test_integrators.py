@@ -439,3 +439,18 @@ def test_without_a_compiler_it_warns_once_and_interprets(models, tmp_path, monke
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         assert not Simulator(models["actuator"], 8).compiled
+
+
+def test_memory_available_under_an_address_space_limit():
+    """With a finite RLIMIT_AS (ulimit -v) the available memory is capped by what is left of
+    it: at most the limit, and more than nothing for a limit well above the process's size.
+    In a subprocess, so the limit does not bind the test run."""
+    import subprocess
+    import sys
+
+    code = ("import resource; from vifs_sym.integrators import memory_available; "
+            "limit = 16 << 30; resource.setrlimit(resource.RLIMIT_AS, (limit, limit)); "
+            "m = memory_available(); print(m); assert m is not None and 0 < m <= limit, m")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 0, run.stderr

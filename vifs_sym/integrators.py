@@ -20,6 +20,7 @@ a wingbeat (the control rate); with the actuator drive it can change every step.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 
 import casadi as ca

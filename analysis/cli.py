@@ -497,8 +497,7 @@ def cmd_trim(args) -> int:
         t = hover_trim(ins, n_phase=args.phases)
         orbit = periodic_orbit(ins, t, steps_per_beat=args.steps_per_beat)
     except TrimError as e:
-        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
-        return EXIT_INFEASIBLE
+        return _no_solution(e)
     record = {**t.to_dict(), "periodic_orbit": orbit.to_dict(), "source": ins.source,
               "set": _settings(args.set)}
     text = format_trim(t) + (f"\nperiodic orbit      residual {orbit.residual:.2e} of the full "
@@ -527,8 +526,7 @@ def cmd_stability(args) -> int:
             rep = hover_stability(ins, n_phase=args.phases, steps_per_beat=args.steps_per_beat,
                                   progress=bar)
     except TrimError as e:
-        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
-        return EXIT_INFEASIBLE
+        return _no_solution(e)
     record = {**rep.to_dict(), "source": ins.source, "set": _settings(args.set)}
     text = format_stability(rep)
     if out is not None:
@@ -610,8 +608,7 @@ def cmd_wingbeat(args) -> int:
             rep = run_wingbeat_study(ins, args.objective, n_intervals=args.intervals,
                                      progress=bar)
     except OCPError as e:
-        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
-        return EXIT_INFEASIBLE
+        return _no_solution(e)
     record = {**rep.to_dict(), "source": ins.source, "set": _settings(args.set)}
     text = format_wingbeat(rep)
     if out is not None:
@@ -648,8 +645,7 @@ def cmd_maneuver(args) -> int:
             rep = run_maneuver_study(ins, args.kind, size=size, n_beats=args.beats,
                                      progress=bar)
     except (OCPError, TrimError) as e:  # ManeuverError is an OCPError
-        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
-        return EXIT_INFEASIBLE
+        return _no_solution(e)
     record = {**rep.to_dict(), "source": ins.source, "set": _settings(args.set)}
     text = format_maneuver(rep)
     if out is not None:
@@ -1291,6 +1287,17 @@ def main(argv: list[str] | None = None) -> int:
             line, code = _stopped(signalled[0])
             print(f"{PROG}: {line}", file=sys.stderr)
         return code
+
+
+def _no_solution(e: Exception) -> int:
+    """Exit 4 with the solver's message; but where a stopping signal came during the solve,
+    the interruption instead: CasADi turns Ctrl-C or SIGTERM inside IPOPT into a failed solve
+    (NonIpopt_Exception_Thrown), and "no solution found" would not be the answer."""
+    if _signalled:
+        signum = _signalled[0]
+        raise KeyboardInterrupt if signum == signal.SIGINT else Terminated(signum)
+    print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr)
+    return EXIT_INFEASIBLE
 
 
 def _error(message: str, code: int, debug: bool, label: str = "error") -> int:

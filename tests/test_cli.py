@@ -9,6 +9,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tomllib
@@ -642,3 +643,23 @@ def test_species_that_is_no_toml_file_exits_2_at_once(tmp_path, kind):
                            str(path)], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and proc.stdout == ""
     assert len(proc.stderr.splitlines()) == 1 and str(path) in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("signum, code, line", [
+    (signal.SIGTERM, 143, "vifs: terminated (SIGTERM)"),
+    (signal.SIGINT, 130, "vifs: interrupted"),
+])
+def test_a_solve_failed_by_a_swallowed_signal_reports_only_the_signal(capsys, monkeypatch,
+                                                                      signum, code, line):
+    """CasADi turns a signal during an IPOPT solve into a failed solve; the command must then
+    say it was stopped (one line, 128 + the signal), not "no hover trim found" as well."""
+    import ocp.trim
+    from analysis import cli
+
+    def swallowed(*args, **kwargs):  # what IPOPT through CasADi does with the signal
+        cli._signalled.append(signum)
+        raise ocp.trim.TrimError("no hover trim found (NonIpopt_Exception_Thrown)")
+    monkeypatch.setattr(ocp.trim, "hover_trim", swallowed)
+    got, out, err = run(capsys, "trim")
+    assert got == code
+    assert err.strip().splitlines() == [line]

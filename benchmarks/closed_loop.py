@@ -63,6 +63,7 @@ import vifs_sym as vs  # noqa: E402
 from analysis.closed_loop import ClosedLoop, Scenario  # noqa: E402
 from analysis.compiled_loop import CompiledLoop  # noqa: E402
 from vifs_sym import integrators  # noqa: E402
+from vifs_sym.integrators import _bind_buffer  # noqa: E402
 
 FEEDBACKS = ("truth", "onboard")
 # (aim, sense): reached >= aim, or reached <= aim
@@ -92,14 +93,9 @@ def interleaved_best(calls: dict, rounds: int) -> tuple[dict, dict]:
 def bound_compute(fn: ca.Function, args: list[np.ndarray]):
     """fn's evaluation through a FunctionBuffer bound once to these inputs (the least a call
     from Python costs), as a callable that keeps the buffer alive."""
-    results = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
     args = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in args]
-    buf, evaluate = fn.buffer()
-    for i, a in enumerate(args):
-        buf.set_arg(i, memoryview(a))
-    for i, r in enumerate(results):
-        buf.set_res(i, memoryview(r))
-    buf.bound_arrays = (args, results)  # the buffer holds raw pointers into them
+    results = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+    buf, evaluate = _bind_buffer(fn, args, results)
 
     def compute():  # evaluate needs the buffer alive
         buf.bound_arrays  # noqa: B018

@@ -2,7 +2,7 @@
 
     python benchmarks/averaged_model.py [--species blowfly_mfi] [--points 300] [--seed 12]
                                         [--reference 2048] [--compile 8,16] [--no-cost]
-                                        [--no-accuracy] [--json]
+                                        [--no-accuracy] [--fitted 3,4] [--json]
 
 The averaged model (vifs_sym.averaging) is the mean over one wingbeat of the full prescribed-
 kinematics model at a frozen body state. Its mean wrench (the rows of xdot_mean for the body's
@@ -56,6 +56,13 @@ at a fifth of the compile time), per point of a batch of 90 envelope points (one
 16-phase SX model in the same process.
 The located model (n = 16, 24, 32) is timed the same way, its rule a parameter per point
 (located once per batch: the time per point is printed apart).
+--fitted DEGREES (issue 12, step 3): the fitted averaged model (vifs_sym.fitted, the mean
+wrench as a polynomial of each degree, fitted to 256-phase means as the maneuvers fit it) over
+its own box, the maneuvers' envelope (FitBox.for_maneuvers: each velocity component within
+0.5 L f, each rate within the maneuvers' 0.2 rad per wingbeat, amplitude -50..+85 deg, offset
++-15 deg, angle of attack -40..+50 deg, rotation timing +-20 deg), against the --reference-phase rule at --points
+points not fitted at, with the 16- and 512-phase uniform rules on the same points; and the
+cost of its dynamics interpreted and compiled with derivatives as above.
 The placement of the nodes does not change the cost: a quadrature of n nodes costs n model
 evaluations and the same derivative graph. Compiling takes ~10-20 s per function and n = 16
 (once; cached in VIFS_CACHE_DIR); --compile chooses the n that are compiled.
@@ -380,6 +387,75 @@ def print_cost(rows: dict) -> None:
                   f"{r['locate'] * 1e6:.3g} us per point")
 
 
+def fitted_accuracy(ins, trim, degrees, n_points: int, seed: int, n_ref: int, log) -> dict:
+    """The fitted model's error over its box (module docstring), with uniform rules beside it;
+    and per point of a 90-point batch the cost of its dynamics (eval, Jacobian, Hessian as in
+    cost()) as ratios to the 16-phase SX model, interpreted and compiled."""
+    from vifs_sym.fitted import FitBox, FittedAveragedModel, FittedWrench
+
+    cmap = ControlMap(trim.u)
+    box = FitBox.for_maneuvers(ins, 0.2 * ins.kinematics.frequency)
+    out = {"box": {"speed_m_s": box.speed, "rate_rad_s": box.rate,
+                   "below_deg": np.degrees(box.below).tolist(),
+                   "above_deg": np.degrees(box.above).tolist()}}
+    probe = FittedWrench(ins, cmap, box, degree=1, n_fit=8, n_points=20, cache=False)
+    q = probe.sample(n_points, np.random.default_rng(seed + 1000))
+    log(f"fitted model: {n_points} points of its box, {n_ref}-phase reference ...")
+    ref = probe.quadrature_means(q, n_ref)
+    for n in (16, 512):
+        out[f"uniform {n}"] = error_stats(probe.quadrature_means(q, n), ref)
+    base = cost_functions(ins, cmap, 16, "SX")
+    X = np.tile(np.asarray(trim.x, float)[:, None], (1, BATCH))
+    X[BODY.indices("velocity")], X[BODY.indices("angular_velocity")] = (
+        q[:BATCH, :3].T, q[:BATCH, 3:6].T)
+    args = [X, q[:BATCH, 6:].T]
+    t_base = {k: per_point(f.map(BATCH), args) for k, f in base.items()}
+    for deg in degrees:
+        t0 = time.perf_counter()
+        model = FittedAveragedModel(ins, cmap, box, degree=deg)
+        t_fit = time.perf_counter() - t0
+        stats = error_stats(model.wrench.predict(q), ref)
+        xs, z = ca.SX.sym("x", BODY.size), ca.SX.sym("z", 8)
+        xdot = model.dynamics(xs, z, model.p0, 0)
+        w = ca.vertcat(xs, z)
+        fns = {"eval": ca.Function(f"fit{deg}_eval", [xs, z], [xdot]),
+               "jacobian": ca.Function(f"fit{deg}_jac", [xs, z], [ca.jacobian(xdot, w)]),
+               "hessian": ca.Function(f"fit{deg}_hess", [xs, z],
+                                      [ca.hessian(ca.sumsqr(xdot), w)[0]])}
+        ratios = {}
+        for k, f in fns.items():
+            ratios[k] = per_point(f.map(BATCH), args) / t_base[k]
+            fc = compile_function(f, ("-O1",))
+            ratios[f"{k} C"] = per_point(fc.map(BATCH), args) / t_base[k]
+        out[f"fitted degree {deg}"] = {**stats, "features": len(model.wrench.features),
+                                       "fit_points": model.wrench.n_points,
+                                       "first_construction_s": t_fit, "cost": ratios}
+        log(f"  degree {deg}: max {stats['max_all']:.2e}, RMS {stats['rms_all']:.2e}")
+    return out
+
+
+def print_fitted(acc: dict) -> None:
+    b = acc["box"]
+    ranges = ", ".join(f"-{lo:.0f}..+{hi:.0f}" for lo, hi in zip(b["below_deg"][:4],
+                                                                b["above_deg"][:4], strict=True))
+    print(f"\nfitted averaged model over its box (|v_i| <= {b['speed_m_s']:.3g} m/s, |w_i| <= "
+          f"{b['rate_rad_s']:.3g} rad/s, amplitude, offset, angle of attack, timing {ranges} "
+          "deg): max / RMS per component, fraction of the weight")
+    print(f"  {'model':22s} " + " ".join(f"{c:>17s}" for c in COMPONENTS) + "    all")
+    for name, st in acc.items():
+        if name == "box":
+            continue
+        cells = " ".join(f"{m:8.1e}/{r:8.1e}" for m, r in zip(st["max"], st["rms"],
+                                                               strict=True))
+        print(f"  {name:22s} {cells}  {st['max_all']:.1e}/{st['rms_all']:.1e}")
+    for name, st in acc.items():
+        if "cost" in st:
+            c = st["cost"]
+            print(f"  {name}: {st['features']} monomials, fitted to {st['fit_points']} points "
+                  f"({st['first_construction_s']:.1f} s, or the cache's); per point vs the "
+                  "16-phase SX model: " + ", ".join(f"{k} {v:.2f}" for k, v in c.items()))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--species", default="blowfly_mfi")
@@ -390,6 +466,8 @@ def main(argv=None) -> int:
                     help="comma-separated n whose SX functions are compiled ('' for none)")
     ap.add_argument("--no-cost", action="store_true")
     ap.add_argument("--no-accuracy", action="store_true")
+    ap.add_argument("--fitted", default="",
+                    help="comma-separated degrees of the fitted model to measure ('' none)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     try:
@@ -413,6 +491,9 @@ def main(argv=None) -> int:
         out["accuracy"] = accuracy(ins, trim, a.points, a.seed, a.reference, log)
     if not a.no_cost:
         out["cost"] = cost(ins, trim, compiled_ns, log)
+    degrees = [int(v) for v in a.fitted.split(",") if v.strip()]
+    if degrees:
+        out["fitted"] = fitted_accuracy(ins, trim, degrees, a.points, a.seed, a.reference, log)
     if a.json:
         print(json.dumps(out, indent=1))
         return 0
@@ -420,6 +501,8 @@ def main(argv=None) -> int:
         print_accuracy(out["accuracy"])
     if "cost" in out:
         print_cost(out["cost"])
+    if "fitted" in out:
+        print_fitted(out["fitted"])
     return 0
 
 

@@ -314,13 +314,22 @@ def _interpreted(fn: ca.Function, why: str) -> ca.Function:
     return fn
 
 
-def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O3",)) -> ca.Function:
+def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O3",),
+                     derivatives: bool = False) -> ca.Function:
     """fn as compiled C from the cache (compiled there first where needed); fn itself, with one
-    warning, where no compiler works or no library can be loaded."""
+    warning, where no compiler works or no library can be loaded. derivatives: the library also
+    holds fn's Jacobian (jac_<name>), its reverse derivative (adj1_<name>) and that one's
+    Jacobian (jac_adj1_<name>), the names CasADi looks for in an external library: an NLP's
+    constraint Jacobian and its Lagrangian's Hessian (reverse, then forward over it) then run
+    compiled instead of differentiating the call in the virtual machine."""
     cc = compiler()
     name = fn.name()
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     cg.add(fn)
+    if derivatives:
+        adjoint = fn.reverse(1)
+        for d in (fn.jacobian(), adjoint, adjoint.jacobian()):
+            cg.add(d)
     source = cg.dump()
     command = [cc or "cc", *flags, "-fPIC", "-shared"]
     key = hashlib.sha256(

@@ -947,7 +947,8 @@ MAX_ORBIT_STEPS = 640
 MAX_MANEUVER_BEATS = 400
 MAX_WINGBEAT_INTERVALS = 200
 # the largest --size of a maneuver: two full turns; a metre sideways or up
-_MANEUVER_SIZE = {"yaw": (720.0, "deg"), "hop": (1000.0, "mm"), "climb": (1000.0, "mm")}
+_MANEUVER_SIZE = {"yaw": (720.0, "deg"), "hop": (1000.0, "mm"), "climb": (1000.0, "mm"),
+                  "saccade": (1000.0, "mm")}
 
 
 def _trim_options(p) -> None:
@@ -1148,13 +1149,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "6-15 min (2-core machine); --beats is quicker. --out DIR writes "
                     "maneuver_KIND.png and .json. Exit code 4 when the maneuver cannot be "
                     "flown (the message names the constraint).")
-    p.add_argument("--kind", required=True, choices=["yaw", "hop", "climb"],
-                   help="yaw: turn to the left; hop: sideways to the left; climb: up")
+    p.add_argument("--kind", required=True, choices=["yaw", "hop", "climb", "saccade"],
+                   help="yaw: turn to the left; hop: sideways to the left; climb: up; saccade: "
+                        "forward with a 90 deg turn to the left on the way")
     p.add_argument("--size", default=None, metavar="X",
                    type=_number(lambda x: x != 0, "a finite nonzero number (deg for yaw, mm "
-                                                  "for hop and climb)"),
+                                                  "for hop, climb and saccade)"),
                    help="the turn in deg (yaw, at most 720) or the distance in mm (hop, "
-                        "climb, at most 1000); negative for the other way")
+                        "climb, saccade, at most 1000); negative for the other way")
     p.add_argument("--beats", default=None, metavar="N", type=_positive_int(
         1, MAX_MANEUVER_BEATS, "the horizon the minimum-time search goes up to; the NLP grows "
                                "with every wingbeat"),

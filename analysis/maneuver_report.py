@@ -30,7 +30,7 @@ from .plots import LEFT, RIGHT, _figure
 
 # starting horizons (wingbeats) of the minimum-time search for the standard sizes: a 90 deg
 # cone turn fits in 40 at minimum effort, the hop of 33 mm in 30, the climb of 33 mm in 20
-N_GUESS = {"yaw": 40, "hop": 30, "climb": 20}
+N_GUESS = {"yaw": 40, "hop": 30, "climb": 20, "saccade": 40}
 
 
 @dataclass
@@ -53,8 +53,8 @@ def run_maneuver_study(insect: vs.Insect | str, kind: str, size: float | None = 
                        n_beats: int | None = None, n_guess: int | None = None,
                        orbit: bool = True, steps_per_beat: int = 40, progress=None,
                        **problem_options) -> ManeuverReport:
-    """kind: yaw | hop | climb (ocp.maneuver.Maneuver.standard; size in rad or m overrides the
-    default 90 deg or three wing lengths). n_beats None: minimum time. problem_options go to
+    """kind: yaw | hop | climb | saccade (ocp.maneuver.Maneuver.standard; size in rad or m
+    overrides the default 90 deg or three wing lengths). n_beats None: minimum time. problem_options go to
     ocp.maneuver.ManeuverProblem (n_phase, torque_phases, max_tilt, max_turn_per_beat, ...).
     progress: called as progress(IPOPT iterations so far, None, what runs now), after every
     IPOPT iteration and at each stage. Raises ocp.trim.TrimError (no hover) or

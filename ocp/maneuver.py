@@ -1,11 +1,18 @@
 """Body maneuvers of the wingbeat-averaged model, with the wing kinematics held once per wingbeat.
 
-The plant: the averaged body dynamics x' = F(x, z), AveragedModel(insect, n_phase,
-ControlMap(u_hover)) of vifs_sym.averaging (n_phase quadrature phases at a frozen body state;
-12 body states), whose input is the 8 control parameters z (vifs_sym.controls: per wing stroke
-amplitude, stroke offset, mid-stroke angle of attack, rotation timing), the stroke and rotation
-shapes held at the hover trim's. The hover trim comes in as arguments
-(ocp never imports analysis): ocp.trim.hover_trim computes it.
+The plant: the averaged body dynamics x' = F(x, z) (12 body states), whose input is the 8
+control parameters z (vifs_sym.controls: per wing stroke amplitude, stroke offset, mid-stroke
+angle of attack, rotation timing), the stroke and rotation shapes held at the hover trim's. By
+default (model="quadrature") F is AveragedModel(insect, n_phase, ControlMap(u_hover)) of
+vifs_sym.averaging, n_phase quadrature phases at a frozen body state; model="fitted" puts in
+its place vifs_sym.fitted's polynomial of the mean wrench, fitted over the maneuvers' envelope:
+smooth where the quadrature's derivatives jump wherever a flow reversal crosses a node, and the
+free-horizon problem of the hop then converges, but it has spurious asymmetric optima (a
+straight climb that rolls; docs/design-notes.md, "Averaged model ... step 3"), so it is an
+option. Either way the NLP is corrected towards the n_reference-phase quadrature at its own
+solution, and its model Functions run as compiled C with their first and second derivatives
+(compiled=True). The hover trim comes in as arguments (ocp never imports
+analysis): ocp.trim.hover_trim computes it.
 
 The maneuver code, by role:
 - this module, the problem: the plant, its limits, the transcription (ocp.collocation
@@ -56,6 +63,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -64,6 +72,7 @@ import numpy as np
 import vifs_sym as vs
 from vifs_sym.averaging import AveragedModel
 from vifs_sym.body import BODY
+from vifs_sym.cache import compile_function
 from vifs_sym.controls import (
     CONTROLS,
     WINGS,
@@ -72,12 +81,14 @@ from vifs_sym.controls import (
     control_layout,
     stroke_extents,
 )
+from vifs_sym.fitted import FitBox, FittedAveragedModel
 from vifs_sym.integrators import Simulator
 from vifs_sym.kinematics import kinematics_layout
 
 from .collocation import Collocation, OCPError
 
-KINDS = ("yaw", "hop", "climb")
+KINDS = ("yaw", "hop", "climb", "saccade")
+MODELS = ("fitted", "quadrature")  # the NLP's averaged plant (ManeuverProblem)
 # the full model's outputs that are the thorax inputs (per wing: stroke, rotation)
 TORQUE_OUTPUTS = "actuator_torque"
 TORQUE_LIMIT = "actuator torque limit"  # the NLP's torque-sample constraints
@@ -111,13 +122,18 @@ class Maneuver:
     def standard(cls, kind: str, insect: vs.Insect, size: float | None = None) -> Maneuver:
         """yaw: a turn of `size` rad (default 90 deg, to the left); hop: `size` m sideways to
         the left (default three body lengths, taken as three wing lengths, about right for
-        flies); climb: `size` m up (default the same three wing lengths)."""
+        flies); climb: `size` m up (default the same three wing lengths); saccade: `size` m
+        forward (default three wing lengths) with a 90 deg turn to the left on the way, the
+        fly's signature turn in flight, here from hover to hover (the averaged model has no
+        forward-flight trim to start and end in)."""
         if kind not in KINDS:
             raise ValueError(f"kind = {kind!r}; expected one of {KINDS}")
         L = insect.wing.length
         if kind == "yaw":
             return cls(kind, dyaw=math.pi / 2 if size is None else float(size))
         d = 3 * L if size is None else float(size)
+        if kind == "saccade":
+            return cls(kind, dx=d, dyaw=math.pi / 2)
         return cls(kind, dy=d) if kind == "hop" else cls(kind, dz=d)
 
     def end_state(self, x_hover: np.ndarray) -> np.ndarray:
@@ -236,16 +252,24 @@ class ManeuverProblem:
     def __init__(self, insect: vs.Insect, u_hover, x_hover, n_phase: int = 16,
                  torque_phases: int = 32, degree: int = 3, max_tilt: float = math.radians(60),
                  max_turn_per_beat: float = 0.2, max_rotation_timing: float = math.radians(20),
-                 n_reference: int = 128, max_corrections: int = 8, correction_tol: float = 3e-3,
+                 n_reference: int = 512, max_corrections: int = 8, correction_tol: float = 1e-3,
                  max_iter: int = 500, first_try_iter: int = 150,
-                 rebuild_each_round: bool = False, log=None, progress=None):
+                 rebuild_each_round: bool = False, log=None, progress=None,
+                 model: str = "quadrature", fit_degree: int = 4, compiled: bool = True):
         """u_hover (12 kinematic parameters), x_hover (12 body states): the hover trim
         (ocp.trim.hover_trim). log: called with one line of text after every NLP (progress of
         long searches). progress: called as progress(iterations, None, note) after every IPOPT
         iteration, with the iterations of all NLPs so far (the total is not known ahead) and
         which NLP and correction round runs (a progress bar's callback). rebuild_each_round:
         a new NLP and IPOPT solver for every correction round (the former behaviour, for
-        benchmarks)."""
+        benchmarks). model: "quadrature" (the default: the n_phase-phase quadrature, the torque
+        sampled at the collocation points' states) or "fitted" (the NLP's plant is
+        vifs_sym.fitted.FittedAveragedModel, a
+        polynomial of total degree `fit_degree` fitted to the wingbeat means over the maneuvers'
+        envelope, whose velocities and controls the NLP then stays inside; the torque limit is
+        sampled at the body at rest, the torque correction accounting for the body's motion).
+        compiled: the NLP's model Functions as compiled C with their derivatives (_compile;
+        the first construction for a vehicle compiles them, ~30-60 s, kept in the cache)."""
         self.insect = insect
         self.u_hover = np.asarray(u_hover, float).ravel()
         self.x_hover = np.asarray(x_hover, float).ravel()
@@ -267,10 +291,27 @@ class ManeuverProblem:
 
         self.controls = ControlMap(self.u_hover)
         self._plants: dict[int, AveragedModel] = {}
-        self.plant = self.averaged(n_phase)
-        self.model = self.plant.full  # the full flapping model, prescribed kinematics
+        if model not in MODELS:
+            raise ValueError(f"model = {model!r}; expected one of {MODELS}")
         self.z_hover = self.controls.z_base
         self.z_lo, self.z_hi = (v.copy() for v in control_bounds(insect))
+        self.max_speed = math.inf
+        self.model = vs.FlightModel(insect, drive="prescribed")  # the full flapping model
+        self._dense = None
+        self.hover_torque_ratio = self.peak_torque_ratio(self.x_hover, self.u_hover)
+        if self.hover_torque_ratio > self.bound:
+            # no maneuver can start from this hover (check_hover says so at every solve):
+            # nothing to fit or compile for it
+            model, compiled = "quadrature", False
+        self.model_kind = model
+        if model == "fitted":
+            box = FitBox.for_maneuvers(insect, self.max_rate)
+            self.plant = FittedAveragedModel(insect, self.controls, box, degree=fit_degree)
+            self.max_speed = box.speed
+            self.z_lo = np.maximum(self.z_lo, self.z_hover - np.asarray(box.below))
+            self.z_hi = np.minimum(self.z_hi, self.z_hover + np.asarray(box.above))
+        else:
+            self.plant = self.averaged(n_phase)
         lay = control_layout()
         for w in WINGS:
             i = lay.index(f"rotation_phase_{w}")
@@ -289,23 +330,45 @@ class ManeuverProblem:
         # collocation point nearest in time (the state the wing meets at that phase): point j
         # takes the phases between the midpoints to its neighbours, so the d points of an
         # interval share the n phases and each costs ~n / d model evaluations.
-        Y = AveragedModel(insect, torque_phases, self.controls).samples(
-            xs * ca.DM(self.scale), z, self.plant.p0)[0]
-        Y = Y[self.model.output.indices(TORQUE_OUTPUTS), :]
-        tc = self.tau[1:]
-        edges = [0.0] + [(tc[j] + tc[j + 1]) / 2 for j in range(degree - 1)] + [1.0]
-        first = [math.ceil(e * torque_phases - 1e-9) for e in edges]
-        self.torque = [  # per collocation point j = 1..d: (x, z, t) -> inputs / limit
-            ca.Function(f"maneuver_torque_{j + 1}", [xs, z, t],
-                        [ca.vec(Y[:, first[j]:first[j + 1]]) / self.limit])
-            for j in range(degree)]
+        sampler = AveragedModel(insect, torque_phases, self.controls).samples
+        if model == "fitted":
+            # at the body at rest the inputs depend on the wingbeat's controls only: checked
+            # once per interval (at its first point), with derivatives in z alone; the body's
+            # motion changes them by a few percent, which the torque correction takes up
+            Y = sampler(ca.DM(self.x_hover), z, self.plant.p0)[0]
+            Y = Y[self.model.output.indices(TORQUE_OUTPUTS), :]
+            self.torque = [ca.Function("maneuver_torque_rest", [xs, z, t],
+                                       [ca.vec(Y) / self.limit])]
+        else:
+            Y = sampler(xs * ca.DM(self.scale), z, self.plant.p0)[0]
+            Y = Y[self.model.output.indices(TORQUE_OUTPUTS), :]
+            tc = self.tau[1:]
+            edges = [0.0] + [(tc[j] + tc[j + 1]) / 2 for j in range(degree - 1)] + [1.0]
+            first = [math.ceil(e * torque_phases - 1e-9) for e in edges]
+            self.torque = [  # per collocation point j = 1..d: (x, z, t) -> inputs / limit
+                ca.Function(f"maneuver_torque_{j + 1}", [xs, z, t],
+                            [ca.vec(Y[:, first[j]:first[j + 1]]) / self.limit])
+                for j in range(degree)]
         # the stroke reach depends on the controls only: once per interval
         self.stroke = ca.Function("maneuver_stroke", [xs, z, t], [stroke_extents(z)])
+        self.compiled = compiled
+        if compiled:
+            self._compile()
         self._f_ref = None
-        self._dense = None
         self._transcriptions: OrderedDict[tuple[int, str], Collocation] = OrderedDict()
         self._simulators: dict[tuple, Simulator] = {}
-        self.hover_torque_ratio = self.peak_torque_ratio(self.x_hover, self.u_hover)
+
+    def _compile(self):
+        """The NLP's model Functions (dynamics, torque samples) as C with their first and
+        second derivatives (vifs_sym.cache.compile_function(derivatives=True), -O1: as fast
+        here as -O3 in a fraction of the compile time), two compilers at once. At a maneuver's
+        collocation points their Jacobians are ~12x and their Lagrangian Hessians 5-7x
+        faster than CasADi's virtual machine, the same numbers to round-off."""
+        fns = [self.f, *self.torque]
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            done = list(pool.map(lambda fn: compile_function(fn, ("-O1",), derivatives=True),
+                                 fns))
+        self.f, self.torque = done[0], done[1:]
 
     # --- the plant ------------------------------------------------------------------------
 
@@ -437,8 +500,10 @@ class ManeuverProblem:
         d = self.degree
         elastic = problem == "peak torque"
         nx = BODY.size + 1 if elastic else BODY.size
-        xs, z, t = ca.SX.sym("x", nx), ca.SX.sym("z", len(CONTROLS)), ca.SX.sym("t")
-        bias = ca.SX.sym("bias", BODY.size)
+        # compiled Functions cannot take SX arguments: the wrappers around them are MX
+        sym = ca.MX.sym if self.compiled else ca.SX.sym
+        xs, z, t = sym("x", nx), sym("z", len(CONTROLS)), sym("t")
+        bias = sym("bias", BODY.size)
         xdot = self.f(xs[:BODY.size], z, t) + bias
         f = ca.Function("maneuver_dynamics_oc", [xs, z, t, bias],
                         [ca.vertcat(xdot, 0) if elastic else xdot])
@@ -464,6 +529,8 @@ class ManeuverProblem:
         lo[tilt], hi[tilt] = self.x_hover[tilt] - self.max_tilt, self.x_hover[tilt] + self.max_tilt
         rate = BODY.indices("angular_velocity")
         lo[rate], hi[rate] = -self.max_rate / D[rate], self.max_rate / D[rate]
+        speed = BODY.indices("velocity")  # the fitted model's box (unbounded otherwise)
+        lo[speed], hi[speed] = -self.max_speed / D[speed], self.max_speed / D[speed]
         if elastic:
             lo[-1], hi[-1] = 0.1, 10.0
         oc.set_bounds(x=(lo, hi), u=(self.z_lo, self.z_hi))
@@ -515,10 +582,11 @@ class ManeuverProblem:
           difference between the reference quadrature (n_reference phases) and the NLP's
           there at the last solution. At the end the collocation equations hold for the
           reference averaged model (zero-order correction: feasible for it, optimal up to the
-          derivative mismatch). The quadrature of a moving body converges slowly in the
-          number of phases (the smoothed sign of the air-relative wing velocity has a 1 cm/s
-          corner), which is why 16 phases alone are not enough and 128 everywhere would be
-          too slow.
+          derivative mismatch). The NLP's model is a few 1e-3 of the weight off the converged
+          means (fitted) or ~1e-2 (16 phases: the quadrature of a moving body converges only
+          like 1/n), the 512-phase reference ~2e-3. A correction that grows from one round
+          to the next is taken in part (halved each time it grows, down to 1/8): the
+          reference's own small jumps move with the state.
         - torque: where a wingbeat's peak input over 256 phases along the trajectory
           (trajectory_torque_ratio) exceeds the limit, that wingbeat's bound on the samples
           is lowered by the excess. The samples miss the peak by the harmonics of the input
@@ -543,7 +611,7 @@ class ManeuverProblem:
         bias = np.zeros((n * self.degree, BODY.size))
         sample_bound = np.full(n, self.bound)
         r, total = None, {"iterations": 0, "wall_s": 0.0, "build_s": 0.0, "solver_builds": 0}
-        change, rounds, history = math.inf, 0, []
+        change, rounds, history, relax = math.inf, 0, [], 1.0
         correct = correct and problem == "effort"
         while True:
             oc = self.transcription(n, problem)
@@ -590,7 +658,11 @@ class ManeuverProblem:
                     self.log(f"{man.describe()}, {n} intervals, {problem}: {err} "
                              f"({total['wall_s']:.1f} s)")
                 raise err
-            bias, rounds = new, rounds + 1
+            # a correction that grows is overshooting (the reference's own small jumps move
+            # with the state): take half of it, then a quarter, and so on
+            if len(history) > 1 and change > history[-2]["quadrature_change"]:
+                relax = max(0.125, relax / 2)
+            bias, rounds = bias + relax * (new - bias), rounds + 1
             sample_bound = sample_bound / excess
         r.stats.update(total, corrections=rounds,
                        quadrature_residual=change if correct else None,
@@ -718,6 +790,16 @@ class ManeuverProblem:
                 f"{self.limit * 1e6:.3g} uN m): the constraint that cannot be met is the "
                 "actuator torque limit, at the hover that every maneuver starts and ends in")
 
+    def _envelope_words(self) -> str:
+        if self.model_kind != "fitted":
+            return ""
+        box = self.plant.box
+        lo, hi = np.degrees(box.below[:4]), np.degrees(box.above[:4])
+        return (f", or the fitted model's envelope (speed within {box.speed:.3g} m/s per "
+                "component; amplitude, offset, angle of attack, rotation timing within "
+                + ", ".join(f"-{a:.0f}..+{b:.0f}" for a, b in zip(lo, hi, strict=True))
+                + " deg of hover)")
+
     def explain(self, e: OCPError) -> str:
         """The violated constraint group of a failed solve, in words."""
         res = e.result
@@ -730,6 +812,6 @@ class ManeuverProblem:
                  "continuity": "the averaged dynamics (state continuity)",
                  "variable bounds": "the kinematic parameters' mechanical ranges or the attitude "
                                     f"bounds (roll, pitch within {math.degrees(self.max_tilt):g} "
-                                    "deg of hover)"}
+                                    "deg of hover)" + self._envelope_words()}
         return (f"the constraint that cannot be met is {words.get(worst, repr(worst))} "
                 f"(violated by {viol[worst]:.3g}; IPOPT: {res.stats.get('return_status')})")

@@ -124,7 +124,9 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
     first_n, tries = n, [n + k for k in (0, 1, 3, 7, 15) if n + k <= n_max]
     for i, n in enumerate(tries):
         try:
-            _, r = p.solve_nlp(man, n, "effort", resample(*path, n))
+            # from the time-optimal path a feasible n converges in tens of iterations; one
+            # that takes more is at the edge, where n + 1 is the quicker answer
+            _, r = p.solve_nlp(man, n, "effort", resample(*path, n), max_iter=p.first_try_iter)
             best = p.result(man, n, r, "effort", [nlp_stats(r, n, "effort")])
             break
         except OCPError as e:

@@ -98,13 +98,13 @@ def test_hop_reaches_the_target_inside_the_limits(problem, hop, blowfly, trim):
 
 def test_hop_survives_resimulation_with_finer_quadrature(hop, blowfly):
     """The per-wingbeat inputs re-simulated by the RK4 Simulator on the averaged model with
-    128 quadrature phases end within 1 % of the hop distance and 0.3 deg of the optimum
-    (see the printout). The NLP evaluates 16 phases and corrects them towards 128 at its own
+    512 quadrature phases end within 1 % of the hop distance and 0.3 deg of the optimum
+    (see the printout). The NLP evaluates 16 phases and corrects them towards 512 at its own
     solution (the quadrature of a moving body converges slowly, see ocp/maneuver.py)."""
     v = hop.verification
     print(f"\nhop re-simulated: end off by {v['resim_final_position_error_m'] * 1e3:.3g} mm, "
           f"{math.degrees(v['resim_final_attitude_error_rad']):.3g} deg")
-    assert "128 phases" in v["resimulation"]
+    assert "512 phases" in v["resimulation"]
     assert hop.solves[-1]["corrections"] >= 1
     assert v["resim_final_position_error_m"] < 0.01 * 3 * blowfly.wing.length
     assert v["resim_final_attitude_error_rad"] < math.radians(0.3)
@@ -177,7 +177,7 @@ def test_infeasible_requests_name_the_constraint(problem, blowfly, trim):
 
 def test_playback_of_staying_replays_the_periodic_orbit(problem, blowfly, orbit):
     """A maneuver of zero displacement is hover: the same kinematics every wingbeat, the hover
-    of the corrected (128-phase) averaged model, a hair from the 48-phase trim. Played on the
+    of the corrected (512-phase) averaged model, a hair from the 48-phase trim. Played on the
     full model from the periodic orbit with the orbit's kinematics it comes back to the orbit's
     state after each wingbeat, up to that hair grown by the unstable modes over 6 wingbeats."""
     stay = problem.solve(Maneuver("hop"), 6)

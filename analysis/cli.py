@@ -8,7 +8,7 @@
     vifs terrain [--out DIR]     terrain following by optic flow (reference Fig. 17)
     vifs fly [--out DIR]         closed-loop hover recovery under MPC or LQR (the main job)
     vifs wingbeat [--objective]  optimal hovering wingbeat by direct collocation
-    vifs maneuver --kind KIND    minimum-time yaw turn, lateral hop or climb, hover to hover
+    vifs maneuver --kind KIND    minimum-time yaw turn, lateral hop, climb or saccade, hover to hover
 
 Common options (every subcommand): --species NAME_OR_TOML, --set SECTION.KEY=VALUE (repeatable),
 --json (one JSON object on stdout and nothing else there; SI units, named in each key), --debug
@@ -1138,15 +1138,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "maneuver", parents=[common], help="optimal maneuver from hover to hover",
-        description="A yaw turn (default 90 deg), a lateral hop or a climb (default three wing "
-                    "lengths) from hover to hover, on the wingbeat-averaged model with the wing "
+        description="A yaw turn (default 90 deg), a lateral hop, a climb (default three wing "
+                    "lengths) or a saccade (forward, default three wing lengths, with a 90 deg "
+                    "turn) from hover to hover, on the wingbeat-averaged model with the wing "
                     "kinematics held once per wingbeat, inside the torque limit, the stroke "
                     "range and the parameter ranges: in minimum time (whole wingbeats), or at "
                     "minimum effort in --beats wingbeats. The optimum is re-simulated, and its "
                     "per-wingbeat kinematics are played open loop on the full flapping model; "
                     "the report says how far that ends from the averaged prediction. "
-                    "In minimum time a climb takes ~1 min, a hop ~6 min and a 90 deg turn "
-                    "6-15 min (2-core machine); --beats is quicker. --out DIR writes "
+                    "In minimum time a climb takes ~20 s, a hop ~2.5 min, a saccade ~2 min "
+                    "and a 90 deg turn ~4.5 min (2-core machine; the first run for a vehicle "
+                    "compiles its model, ~1 min); --beats is quicker. --out DIR writes "
                     "maneuver_KIND.png and .json. Exit code 4 when the maneuver cannot be "
                     "flown (the message names the constraint).")
     p.add_argument("--kind", required=True, choices=["yaw", "hop", "climb", "saccade"],

@@ -158,6 +158,18 @@ def test_yaw_turn_by_coning(problem, blowfly):
     assert v["resim_final_attitude_error_rad"] < math.radians(1)
 
 
+def test_saccade_target(blowfly, trim):
+    """The saccade: three wing lengths forward in the start's heading and a 90 deg turn to the
+    left, hover to hover (solved in benchmarks/optimal_control.py: a minimum-time saccade is
+    ~1-2 min, too long for a test)."""
+    man = Maneuver.standard("saccade", blowfly)
+    end = man.end_state(trim.x)
+    assert BODY.get(end, "x") == pytest.approx(3 * blowfly.wing.length)
+    assert BODY.get(end, "yaw") - BODY.get(trim.x, "yaw") == pytest.approx(math.pi / 2)
+    assert np.all(BODY.get(end, ["vx", "vy", "vz", "wx", "wy", "wz"]) == 0)
+    assert man.describe() == "saccade (x +33 mm, yaw +90 deg)"
+
+
 def test_infeasible_requests_name_the_constraint(problem, blowfly, trim):
     """A 90 deg turn in one wingbeat breaks the body-rate bound; a hover kinematics that needs
     more than the torque limit cannot start; a climb in one wingbeat fewer than T* = 9.9

@@ -46,8 +46,8 @@ BEFORE = {"model": "quadrature", "compiled": False, "n_reference": 128,
           "correction_tol": 3e-3}
 # measured on the 2-core machine (s per run), for the plan printed up front
 EXPECTED_S = {"wingbeat": 5, "climb": 30, "hop_fixed": 5, "hop_min_time": 600, "yaw": 600,
-              "saccade": 900, "first": 70}
-EXPECTED_AFTER_S = {"climb": 20, "hop_fixed": 3, "hop_min_time": 30, "yaw": 60, "saccade": 90}
+              "saccade": 900, "first": 100}
+EXPECTED_AFTER_S = {"climb": 15, "hop_fixed": 4, "hop_min_time": 150, "yaw": 280, "saccade": 130}
 # the maneuvers timed before and after: (name, kind, size in m or rad, wingbeats or None)
 COMPARED = [("climb", "climb", None, None), ("hop_fixed", "hop", 0.01, 20)]
 AFTER = [("hop_min_time", "hop", None, None), ("yaw", "yaw", None, None),

@@ -381,11 +381,13 @@ class ManeuverProblem:
     def simulator(self, model, steps_per_beat: int, compiled: bool, outputs: bool = True
                   ) -> Simulator:
         """A Simulator of one of this problem's models (the full model, an averaged plant),
-        made once."""
+        made once. An interpreted one skips the common-subexpression elimination: its runs
+        (a maneuver's few dozen wingbeats) are shorter than the elimination of a 512-phase
+        model (4.7 s)."""
         key = (model.drive, steps_per_beat, compiled, outputs)
         if key not in self._simulators:
             self._simulators[key] = Simulator(model, steps_per_beat, compiled=compiled,
-                                              outputs=outputs)
+                                              outputs=outputs, cse=compiled)
         return self._simulators[key]
 
     def _scaled_dynamics(self, plant: AveragedModel, name: str) -> ca.Function:

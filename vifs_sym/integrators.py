@@ -118,8 +118,11 @@ class SimulationError(RuntimeError):
         self.result = result
 
 
-def explicit_rk_step(dynamics: ca.Function, method: str = "rk4") -> ca.Function:
-    """x_next = x + h sum b_i k_i for the Butcher tableau of `method`."""
+def explicit_rk_step(dynamics: ca.Function, method: str = "rk4", cse: bool = True
+                     ) -> ca.Function:
+    """x_next = x + h sum b_i k_i for the Butcher tableau of `method`. cse: eliminate common
+    subexpressions (below); for a large right-hand side run briefly in the virtual machine the
+    elimination can cost more than it saves (4.7 s for a 512-phase averaged model)."""
     if method not in TABLEAUS:
         raise ValueError(f"method = {method!r}; expected one of {sorted(TABLEAUS)}")
     a, b, c = TABLEAUS[method]
@@ -133,7 +136,8 @@ def explicit_rk_step(dynamics: ca.Function, method: str = "rk4") -> ca.Function:
     x_next = x + h * sum((b[i] * ks[i] for i in range(len(b)) if b[i] != 0), ca.SX.zeros(nx))
     # The stages repeat much of the right-hand side (the wing kinematics of stages 2 and 3 are
     # identical): common-subexpression elimination removes a third of the operations.
-    x_next = ca.cse(x_next)
+    if cse:
+        x_next = ca.cse(x_next)
     return ca.Function(f"{method}_step", [x, u, p, t, h], [x_next],
                        ["x", "u", "p", "t", "h"], ["x_next"])
 
@@ -246,7 +250,7 @@ class Simulator:
     CHECK_BEATS = 10
 
     def __init__(self, model, steps_per_beat: int = 40, method: str = "rk4",
-                 compiled: bool = True, outputs: bool = True):
+                 compiled: bool = True, outputs: bool = True, cse: bool = True):
         if steps_per_beat < 1:
             raise ValueError(f"steps_per_beat = {steps_per_beat}; expected >= 1")
         if steps_per_beat > self.MAX_STEPS_PER_BEAT:
@@ -256,13 +260,15 @@ class Simulator:
         self.steps_per_beat = steps_per_beat
         self.method = method
         self.outputs = outputs
-        step = explicit_rk_step(model.dynamics, method)
+        step = explicit_rk_step(model.dynamics, method, cse=cse)
         x, u, p, t, h = step.sx_in()
         x_next = step(x, u, p, t, h)
-        if outputs:
+        if outputs and cse:
             # one CSE over the step and the outputs: y repeats the first stage's right-hand side
             # (removes ~16 % of the operations; the values are bitwise the same)
             x_next, y = ca.cse([x_next, model.y_function(x, u, p, t)])
+        elif outputs:
+            y = model.y_function(x, u, p, t)
         else:
             y = ca.SX(0, 1)
         one = ca.Function("vifs_step", [x, u, p, t, h], [x_next, y],

@@ -44,6 +44,9 @@ from ocp.design import AXES, DesignModel, averaged_design, design_model
 from ocp.kalman import KalmanFilter, MotionCapture, position_before_end
 from ocp.lqr import LQR
 from ocp.mpc import LinearMPC
+from ocp.nmpc import PREDICTIONS as NMPC_PREDICTIONS
+from ocp.nmpc import NonlinearMPC
+from ocp.tracking import Plan, Tracking, load_plan, plan_reference
 from vifs_sym.body import BODY
 from vifs_sym.environment import DiscreteGust, Environment
 from vifs_sym.generator import TORQUE_COMMAND, CommandedModel
@@ -52,7 +55,10 @@ from vifs_sym.model import nominal_params
 from vifs_sym.sensors import make_sensors
 
 FEEDBACKS = ("onboard", "mocap", "truth")
-CONTROLLERS = ("lqr", "mpc")
+CONTROLLERS = ("lqr", "mpc", "nmpc")
+# the maneuvers a flight can track (ocp.maneuver.Maneuver.standard's kinds; "saccade" where the
+# planner has it)
+MANEUVERS = ("climb", "yaw", "hop", "saccade")
 PREDICTIONS = ("nonlinear", "linear")
 ONBOARD_SENSORS = "ocelli,compass,halteres,optic_flow"
 APPLIED = ["u_stroke_l", "u_rotation_l", "u_stroke_r", "u_rotation_r"]
@@ -69,7 +75,61 @@ POSITION_TOL = 2e-3
 # start it has not seen are large and noisy: 10.3 of 10 uN m onboard at 30, 10.2 with motion
 # capture at 50; 100 costs 7-13 ms of recovery); the MPC, which has the limit as a
 # constraint, can be faster
-INPUT_WEIGHT = {"lqr": 100.0, "mpc": 3.0}
+INPUT_WEIGHT = {"lqr": 100.0, "mpc": 3.0, "nmpc": 3.0}
+
+
+@dataclass
+class ManeuverSpec:
+    """A planned maneuver for the loop to track (ocp.tracking): kind and size (rad for yaw, m
+    otherwise; None: the planner's default) planned by ocp.maneuver.ManeuverProblem from the
+    hover trim, at minimum effort in `beats` wingbeats (None: in minimum time,
+    ocp.maneuver_search.minimum_time), or the plan read from `plan_file` (a `vifs maneuver
+    --out` record, maneuver_KIND.json)."""
+
+    kind: str = "climb"
+    size: float | None = None
+    beats: int | None = None
+    plan_file: str | None = None
+
+    def check(self) -> None:
+        if self.plan_file is None and self.kind not in MANEUVERS:
+            raise ValueError(f"maneuver kind = {self.kind!r}; expected one of {MANEUVERS}")
+        if self.size is not None and not (math.isfinite(self.size) and self.size != 0):
+            raise ValueError(f"maneuver size = {self.size}; expected a finite nonzero number "
+                             "(rad for yaw, m otherwise)")
+        if self.beats is not None and self.beats < 1:
+            raise ValueError(f"maneuver beats = {self.beats}; expected >= 1 wingbeat")
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "size": self.size, "beats": self.beats,
+                "plan_file": self.plan_file}
+
+
+def planned_maneuver(insect: vs.Insect, spec: ManeuverSpec, design: DesignModel) -> Plan:
+    """The Plan of a maneuver spec on this design (ocp.tracking.plan_reference): planned now
+    (ocp.maneuver) or read from the spec's file. Raises ValueError for a kind the planner does
+    not have, ocp.maneuver.ManeuverError where it cannot be flown."""
+    from ocp.maneuver import KINDS, Maneuver, ManeuverProblem
+
+    trim = design.trim
+    problem = ManeuverProblem(insect, trim.u, trim.x)
+    if spec.plan_file is not None:
+        rec = load_plan(spec.plan_file)
+        x, z, kind = rec["x"], rec["z"], rec["kind"]
+    else:
+        if spec.kind not in KINDS:
+            raise ValueError(f"maneuver kind = {spec.kind!r}: this planner (ocp.maneuver) "
+                             f"plans {', '.join(KINDS)}")
+        man = Maneuver.standard(spec.kind, insect, spec.size)
+        if spec.beats is None:
+            from ocp.maneuver_search import minimum_time
+
+            res = minimum_time(problem, man, verify=False)
+        else:
+            res = problem.solve(man, spec.beats)
+        x, z, kind = res.x, res.z, spec.kind
+    return plan_reference(design, x, z, trim.x, problem.z_hover, averaged=problem.plant,
+                          kind=kind)
 
 
 @dataclass
@@ -92,12 +152,29 @@ class Scenario:
     compiled: bool = True
     prediction: str = "nonlinear"  # the filter's: "nonlinear" (extended) or "linear"
     integral: bool | None = None  # integral action on the position; None: with mocap
+    maneuver: ManeuverSpec | None = None  # a planned maneuver to track (lqr, nmpc)
+    nmpc_prediction: str = "wingbeat"  # the NMPC's prediction model (ocp.nmpc.PREDICTIONS)
+    nmpc_horizon: int = 5  # wingbeats
 
     def check(self) -> None:
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller = {self.controller!r}; expected one of {CONTROLLERS}")
         if self.prediction not in PREDICTIONS:
             raise ValueError(f"prediction = {self.prediction!r}; expected one of {PREDICTIONS}")
+        if self.nmpc_prediction not in NMPC_PREDICTIONS:
+            raise ValueError(f"nmpc_prediction = {self.nmpc_prediction!r}; expected one of "
+                             f"{NMPC_PREDICTIONS}")
+        if self.nmpc_horizon < 1:
+            raise ValueError(f"nmpc_horizon = {self.nmpc_horizon}; expected >= 1 wingbeat")
+        if self.maneuver is not None:
+            self.maneuver.check()
+            if self.controller == "mpc":
+                raise ValueError("maneuver: the linear MPC regulates to a hover; track a "
+                                 "maneuver with controller 'lqr' or 'nmpc'")
+        if self.controller == "nmpc" and self.design != "wingbeat":
+            raise ValueError(f"design = {self.design!r} with controller 'nmpc': the NMPC's "
+                             "model is its nmpc_prediction ('wingbeat' or 'averaged'); its "
+                             "design must be 'wingbeat'")
         if self.feedback not in FEEDBACKS:
             raise ValueError(f"feedback = {self.feedback!r}; expected one of {FEEDBACKS}")
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -128,7 +205,11 @@ class Scenario:
                           "rate_Hz": self.mocap.rate} if self.feedback == "mocap" else None,
                 "input_weight": self.input_weight, "horizon_beats": self.horizon,
                 "filter_prediction": self.prediction, "integral_action": self.integral,
-                "steps_per_beat": self.steps_per_beat}
+                "steps_per_beat": self.steps_per_beat,
+                "maneuver": None if self.maneuver is None else self.maneuver.to_dict(),
+                **({"nmpc_prediction": self.nmpc_prediction,
+                    "nmpc_horizon_beats": self.nmpc_horizon}
+                   if self.controller == "nmpc" else {})}
 
 
 @dataclass
@@ -231,9 +312,20 @@ class ClosedLoop:
         # control study's multipliers describe) unless asked
         integral = (scenario.feedback == "mocap" if scenario.integral is None
                     else scenario.integral)
+        self.plan = (None if scenario.maneuver is None
+                     else planned_maneuver(insect, scenario.maneuver, self.design))
         if scenario.controller == "lqr":
             self.controller = LQR(self.design, position=position, input_weight=weight,
                                   integral=integral)
+            if self.plan is not None:  # feedforward of the plan, feedback of its deviation
+                self.controller = Tracking(self.controller, self.plan)
+        elif scenario.controller == "nmpc":
+            # no integral action: the NMPC's model has no position sum (it tracks the plan's
+            # positions directly)
+            self.controller = NonlinearMPC(self.design, horizon=scenario.nmpc_horizon,
+                                           prediction=scenario.nmpc_prediction,
+                                           position=position, input_weight=weight,
+                                           plan=self.plan, compiled=scenario.compiled)
         else:
             self.controller = LinearMPC(self.design, horizon=scenario.horizon,
                                         position=position, input_weight=weight,
@@ -405,7 +497,9 @@ def summarize(loop: ClosedLoop, lg: FlightLog, wall: float, diverged: str | None
     d = loop.design
     T = d.period
     st = loop.plant.state
-    dev = lg.x - d.x_orbit
+    plan = getattr(loop, "plan", None)
+    ref = reference_states(loop, len(lg.x))
+    dev = lg.x - ref
     att = np.abs(st.get(dev, ["roll", "pitch"])).max(axis=1)
     vel = np.linalg.norm(st.get(dev, "velocity"), axis=1)
     pos = np.linalg.norm(st.get(dev, "position"), axis=1)
@@ -455,11 +549,59 @@ def summarize(loop: ClosedLoop, lg: FlightLog, wall: float, diverged: str | None
                          "wingbeat boundary from then to the end",
             "position": f"distance from the hover set point; within {POSITION_TOL * 1e3:g} mm"},
     }
+    if plan is not None:
+        out["tracking"] = tracking_errors(loop, lg, ref)
+        out["plan"] = plan.to_dict()
+        out["definitions"]["reference"] = (
+            "with a maneuver every error above is against the plan's reference at that "
+            "wingbeat boundary (ocp.tracking: the planned state plus the orbit's phase-0 "
+            "offset; hover at the end state after the plan), not against the start's hover")
     mpc_stats = [s for s in lg.solver if isinstance(s, dict) and "slack_Nm" in s]
     if mpc_stats:
         out["mpc_max_slack_Nm"] = float(max(s["slack_Nm"] for s in mpc_stats))
         out["mpc_iterations_median"] = float(np.median([s["iterations"] for s in mpc_stats]))
     return out
+
+
+def reference_states(loop: ClosedLoop, n: int) -> np.ndarray:
+    """(n, nx): the plant states the loop aims at, at boundaries 0 .. n-1: the orbit, or with
+    a maneuver the orbit plus the plan's deviation (its sensor states at the orbit's)."""
+    d = loop.design
+    plan = getattr(loop, "plan", None)
+    if plan is None:
+        return np.tile(d.x_orbit, (n, 1))
+    nx = loop.plant.nx
+    return d.x_orbit + plan.states_over(0, n)[:, :nx]
+
+
+def tracking_errors(loop: ClosedLoop, lg: FlightLog, ref: np.ndarray) -> dict:
+    """Tracking error against the plan at the wingbeat boundaries: position (distance, m) and
+    attitude (the largest of |roll|, |pitch|, |yaw| differences, deg), RMS and max, over the
+    plan and over the whole flight; the heading and height change reached against planned."""
+    st = loop.plant.state
+    dev = lg.x - ref
+    pos = np.linalg.norm(st.get(dev, "position"), axis=1)
+    att = np.degrees(np.abs(st.get(dev, "attitude")).max(axis=1))
+    n_plan = min(loop.plan.n_beats + 1, len(pos))
+
+    def rms(a):
+        return float(np.sqrt(np.mean(a ** 2))) if a.size else None
+
+    start = st.get(lg.x[0], ["x", "y", "z", "yaw"])
+    return {
+        "position_rms_m": rms(pos), "position_max_m": float(pos.max()),
+        "attitude_rms_deg": rms(att), "attitude_max_deg": float(att.max()),
+        "plan_position_rms_m": rms(pos[:n_plan]), "plan_attitude_rms_deg": rms(att[:n_plan]),
+        "final_position_error_m": float(pos[-1]), "final_attitude_error_deg": float(att[-1]),
+        "planned_change": dict(zip(("dx_m", "dy_m", "dz_m", "dyaw_rad"),
+                                   (st.get(ref[-1], ["x", "y", "z", "yaw"]) - start).tolist(),
+                                   strict=True)),
+        "flown_change": dict(zip(("dx_m", "dy_m", "dz_m", "dyaw_rad"),
+                                 (st.get(lg.x[-1], ["x", "y", "z", "yaw"]) - start).tolist(),
+                                 strict=True)),
+        "plan_beats": loop.plan.n_beats,
+        "definition": "at the wingbeat boundaries, against the plan's reference; 'plan_' over "
+                      "the plan's wingbeats only, the others over the whole flight"}
 
 
 def fly(insect: vs.Insect, scenario: Scenario | None = None, progress=None) -> FlightResult:

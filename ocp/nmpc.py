@@ -1,0 +1,527 @@
+"""Nonlinear MPC at the wingbeat rate: a real-time iteration on multiple shooting.
+
+Behind the same interface as ocp.lqr.LQR and ocp.mpc.LinearMPC (`step(estimate)` once per
+wingbeat, `reset()`), on the plant the design model linearises (ocp.design): the full flapping
+model flown through its actuators by the wing-trajectory generator, state xi = (body and wing
+states, the previous command's axes v_{k-1}), since the generator blends from the previous
+command. One shooting interval per wingbeat, N of them:
+
+    minimise   sum_{j<N} |xi_j - r_j|_Q^2 + |v_j - v_ref,j|_R^2 + |xi_N - r_N|_P^2
+                   + rho sum_j (eps_j + eps_j^2 / rho)
+    subject to xi_0 = the estimate,  xi_{j+1} = (F(x_j, v_j, v_{j-1}), v_j),
+               z_orbit + M v_j inside the control parameters' ranges and the stroke reach,
+               |torque(v_j, v_{j-1})| <= margin u_max + eps_j at the torque model's phases for
+               the first `torque_steps` wingbeats, eps_j >= 0,
+
+Q, R by Bryson's rule and P the LQR's cost-to-go (ocp.lqr, the same weights), r_j, v_ref,j a
+planned maneuver (ocp.tracking.Plan; past its end, hover at its end state) or hover at the orbit.
+Each wingbeat does one Gauss-Newton SQP step (the real-time iteration): the previous solution
+shifted by one wingbeat is the linearisation trajectory (its first node the new estimate), the
+map and its Jacobians are evaluated at the N nodes in one mapped, compiled call, the QP in the
+deviations from that trajectory is solved once by HPIPM (a Riccati-based interior-point method
+that takes the stage structure: no condensing, so the open-loop unstable map over the horizon
+does not enter its conditioning, where the linear MPC had to pre-stabilise for OSQP), and the
+trajectory is moved by the full step. Where the linearisation is at the periodic orbit and no
+constraint is active the QP is the LQR's problem over the horizon: with the terminal cost P its
+first command is the LQR's (tests/test_nmpc.py checks it).
+
+The torque limit: the generator's commanded torque at the torque model's phases
+(ocp.design.TorqueModel.exact, the same rows LinearMPC keeps: on the side, and at the phases,
+where the hover torque is within torque_window of the limit), linearised at each shooting node,
+softened by an exact-penalty slack, and, as LinearMPC does, the first command's exact torque is
+checked after the QP; over torque_target x limit the QP is solved again with the torque rows'
+bound lowered by the excess (at most max_torque_rounds solves).
+
+Prediction models (`prediction=`):
+- "wingbeat": the exact one-wingbeat map of the design plant (vifs_sym.integrators'
+  integrator: the same RK4 steps, the nominal vehicle), and its Jacobians by the chain rule
+  through the steps (each step's SX Jacobian, J_{i+1} = A_i J_i + B_i, a mapaccum), compiled
+  (vifs_sym.cache.compile_function, -O1: the same speed as -O3 here at a fraction of the compile
+  time) and mapped over the N nodes: one call. Right laterally by construction.
+- "averaged": the wingbeat-averaged model (vifs_sym.averaging.AveragedModel, n_phase phases, the
+  prescribed kinematics of the trim; its input z_trim + M v) for the body rows of the Jacobians,
+  its one-wingbeat flow by RK4 over `averaged_steps` steps at the averaged state (the phase-0
+  state less the orbit's offset from the trim, ocp.tracking); the wing rows from the exact map
+  at the orbit (the averaged model has no wings; the design model's averaged kind does the same).
+  correct=True (default): the map's values at the nodes are the exact map's, so the QP's
+  prediction is exact along the shooting trajectory and only its sensitivities are the averaged
+  model's (a corrected averaged prediction; the iterates converge to trajectories of the exact
+  map). correct=False: the averaged model alone (its lateral modes are wrong: docs/stability.md).
+The averaged model is built through `averaged_model` so that a faster one can be given.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from vifs_sym.averaging import AveragedModel
+from vifs_sym.body import BODY
+from vifs_sym.controls import ControlMap, control_bounds
+from vifs_sym.generator import CommandedModel
+from vifs_sym.integrators import _bind_buffer, compile_function, explicit_rk_step
+
+from .design import PREVIOUS, DesignModel
+from .lqr import AXIS_SCALES, LQR, Controller, Weights, bryson_weights, state_scales
+from .mpc import _phase_rows, _stroke_reach_rows
+
+PREDICTIONS = ("wingbeat", "averaged")
+QP_SOLVERS = ("hpipm",)
+
+
+class NMPCError(RuntimeError):
+    """The QP solver failed (not: a limit was active; that is what the slack is for)."""
+
+
+class _Mapped:
+    """A compiled Function of N columns of inputs called through a buffer bound once to NumPy
+    arrays: inputs (N, n_i) C-order arrays (CasADi's column-major (n_i, N)), outputs likewise."""
+
+    def __init__(self, fn: ca.Function, compiled: bool):
+        self.fn = compile_function(fn, ("-O1",)) if compiled else fn
+        self.args = [np.zeros((fn.size2_in(i), fn.size1_in(i))) for i in range(fn.n_in())]
+        self.res = [np.zeros((fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]
+        self._buf, self._eval = _bind_buffer(self.fn, self.args, self.res)
+
+    def __call__(self, *inputs):
+        for a, x in zip(self.args, inputs, strict=True):
+            a[...] = x
+        self._eval()
+        return self.res
+
+
+class WingbeatPrediction:
+    """The exact one-wingbeat map of the design plant without its sensors (they never act on
+    the body) at N nodes: (x, v, v_prev) -> x(T), and the Jacobians d x(T) / d (x, v, v_prev)."""
+
+    kind = "wingbeat"
+
+    def __init__(self, design: DesignModel, horizon: int, compiled: bool = True,
+                 method: str = "rk4"):
+        ins = design.insect
+        self.model = bare = CommandedModel(ins, design.model.controls.u_base)
+        self.names = list(bare.state.names)
+        nx, na, S = bare.nx, len(design.axes), design.steps_per_beat
+        self.nx, self.na = nx, na
+        step = explicit_rk_step(bare.dynamics, method)
+        x, v, vp, t = ca.SX.sym("x", nx), ca.SX.sym("v", na), ca.SX.sym("vp", na), ca.SX.sym("t")
+        J = ca.SX.sym("J", nx, nx + 2 * na)
+        h = 1.0 / (ins.kinematics.frequency * S)
+        M, z0 = ca.DM(design.mixer), ca.DM(design.z_orbit)
+        u = ca.vertcat(z0 + M @ v, z0 + M @ vp, 0)  # the wingbeat starts at t = 0
+        xn = step(x, u, bare.p0, t, h)
+        # one step and its Jacobian carried along: J_{i+1} = A_i J_i + [0, B_i]
+        A, B = ca.jacobian(xn, x), ca.jacobian(xn, ca.vertcat(v, vp))
+        chain = ca.Function("nmpc_step_jac", [x, J, v, vp, t],
+                            [xn, A @ J + ca.horzcat(ca.SX.zeros(nx, nx), B)])
+        value = ca.Function("nmpc_step", [x, v, vp, t], [xn])
+        times = h * ca.DM(np.arange(S)).T
+        X0, V, VP = ca.MX.sym("x", nx), ca.MX.sym("v", na), ca.MX.sym("vp", na)
+        XX, JJ = chain.mapaccum("nmpc_beat_jac_acc", S, 2)(
+            X0, ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, 2 * na)), V, VP, times)
+        XV = value.mapaccum("nmpc_beat_acc", S)(X0, V, VP, times)
+        tag = f"{ins.name}_{S}_{horizon}"
+        with_jac = ca.Function(f"nmpc_wingbeat_jac_{tag}", [X0, V, VP],
+                               [XX[:, -1], JJ[:, -(nx + 2 * na):]])
+        only = ca.Function(f"nmpc_wingbeat_{tag}", [X0, V, VP], [XV[:, -1]])
+        self.single = only  # one node, uncompiled: for checks
+        self.single_jacobian = with_jac
+        self._jac = _Mapped(with_jac.map(horizon), compiled)
+        self._val = _Mapped(only.map(horizon), compiled)
+
+    def values(self, X, V, VP) -> np.ndarray:
+        """(N, nx): x(T) from each node's (x, v, v_prev) rows."""
+        return self._val(X, V, VP)[0].copy()
+
+    def jacobians(self, X, V, VP):
+        """(x(T) (N, nx), Jx (N, nx, nx), Jv (N, nx, na), Jp (N, nx, na))."""
+        xT, J = self._jac(X, V, VP)
+        N, nx, na = X.shape[0], self.nx, self.na
+        J = J.reshape(N, nx + 2 * na, nx).transpose(0, 2, 1)
+        return xT.copy(), J[:, :, :nx], J[:, :, nx:nx + na], J[:, :, nx + na:]
+
+
+def averaged_model(insect, n_phase: int, controls) -> AveragedModel:
+    """The averaged prediction model (input: the 8 control parameters); the one place to swap
+    in a faster averaged model."""
+    return AveragedModel(insect, n_phase, controls)
+
+
+class AveragedPrediction:
+    """The averaged model's one-wingbeat flow for the body rows, the exact map's linearisation
+    at the orbit for the wing rows; values from the exact map where correct=True (module
+    docstring)."""
+
+    kind = "averaged"
+
+    def __init__(self, design: DesignModel, horizon: int, n_phase: int = 16,
+                 steps: int = 4, correct: bool = True, compiled: bool = True,
+                 exact: WingbeatPrediction | None = None):
+        ins, trim = design.insect, design.trim
+        self.exact = exact or WingbeatPrediction(design, horizon, compiled)
+        self.names, self.nx, self.na = self.exact.names, self.exact.nx, self.exact.na
+        self.correct = correct
+        controls = ControlMap(trim.u)
+        self.averaged = avg = averaged_model(ins, n_phase, controls)
+        nb, na = BODY.size, self.na
+        xb, v = ca.SX.sym("xb", nb), ca.SX.sym("v", na)
+        z = ca.DM(controls.z_base) + ca.DM(design.mixer) @ v
+        T = 1.0 / ins.kinematics.frequency
+        h = T / steps
+        y = xb
+        for _ in range(steps):  # RK4 of the averaged dynamics over one wingbeat, z held
+            k1 = avg.dynamics(y, z, avg.p0, 0)
+            k2 = avg.dynamics(y + h / 2 * k1, z, avg.p0, 0)
+            k3 = avg.dynamics(y + h / 2 * k2, z, avg.p0, 0)
+            k4 = avg.dynamics(y + h * k3, z, avg.p0, 0)
+            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        fn = ca.Function(f"nmpc_averaged{n_phase}_{steps}_{ins.name}", [xb, v],
+                         [y, ca.jacobian(y, xb), ca.jacobian(y, v)])
+        self._avg = _Mapped(fn.map(horizon), compiled)
+        st = design.model.state
+        self.body = [self.names.index(n) for n in BODY.names]
+        self.wings = [i for i, n in enumerate(self.names) if n not in BODY.names]
+        # the orbit's phase-0 body state less the trim state: the averaged state is the
+        # phase-0 state less this (ocp.tracking; position does not enter the dynamics)
+        self.delta = st.get(design.x_orbit, BODY.names) - trim.x
+        cols = [design.states.index(n) for n in self.names]
+        prev = design.index(PREVIOUS)
+        wr = [design.states.index(self.names[i]) for i in self.wings]
+        self.x_orbit = design.x_orbit[[st.index(n) for n in self.names]]
+        self.W_x = design.Phi[np.ix_(wr, cols)]
+        self.W_p = design.Phi[np.ix_(wr, prev)]
+        self.W_v = design.Gamma[wr]
+
+    def _body(self, X, V):
+        xb = X[:, self.body] - self.delta
+        y, Ax, Bv = self._avg(xb, V)
+        N, nb = X.shape[0], len(self.body)
+        Ax = Ax.reshape(N, nb, nb).transpose(0, 2, 1)
+        Bv = Bv.reshape(N, self.na, nb).transpose(0, 2, 1)
+        return y + self.delta, Ax, Bv
+
+    def values(self, X, V, VP) -> np.ndarray:
+        if self.correct:
+            return self.exact.values(X, V, VP)
+        out = np.zeros_like(X)
+        yb, _, _ = self._body(X, V)
+        out[:, self.body] = yb
+        dx = X - self.x_orbit
+        out[:, self.wings] = (self.x_orbit[self.wings] + dx @ self.W_x.T + VP @ self.W_p.T
+                              + V @ self.W_v.T)
+        return out
+
+    def jacobians(self, X, V, VP):
+        N, nx, na = X.shape[0], self.nx, self.na
+        yb, Ab, Bb = self._body(X, V)
+        Jx, Jv, Jp = np.zeros((N, nx, nx)), np.zeros((N, nx, na)), np.zeros((N, nx, na))
+        Jx[np.ix_(range(N), self.body, self.body)] = Ab
+        Jv[:, self.body, :] = Bb
+        Jx[:, self.wings, :] = self.W_x
+        Jv[:, self.wings, :] = self.W_v
+        Jp[:, self.wings, :] = self.W_p
+        return self.values(X, V, VP), Jx, Jv, Jp
+
+
+class NonlinearMPC(Controller):
+    """The real-time-iteration NMPC (module docstring). plan: an ocp.tracking.Plan to track
+    (None: hover at the orbit); the wingbeat count since reset() indexes it."""
+
+    name = "nmpc"
+
+    def __init__(self, design: DesignModel, horizon: int = 5, prediction: str = "wingbeat",
+                 weights: Weights | None = None, position: bool = True,
+                 input_weight: float = 3.0, plan=None, torque_steps: int = 2,
+                 torque_phases: int = 32, torque_margin: float = 0.95,
+                 torque_window: float = 0.5, torque_target: float | None = 0.98,
+                 max_torque_rounds: int = 3, slack_weight: float = 1e4,
+                 qp_solver: str = "hpipm", qp_options: dict | None = None,
+                 compiled: bool = True, n_phase: int = 16, correct: bool = True,
+                 averaged_steps: int = 4, predictor=None):
+        if horizon < 1:
+            raise ValueError(f"horizon = {horizon}; expected >= 1 wingbeat")
+        if prediction not in PREDICTIONS:
+            raise ValueError(f"prediction = {prediction!r}; expected one of {PREDICTIONS}")
+        if qp_solver not in QP_SOLVERS:
+            raise ValueError(f"qp_solver = {qp_solver!r}; expected one of {QP_SOLVERS}")
+        if design.kind != "wingbeat":
+            raise ValueError(f"design = {design.kind!r}: the NMPC takes the exact (wingbeat) "
+                             "design; its prediction model is the option prediction=")
+        self.design, self.N, self.plan = design, horizon, plan
+        self.prediction_kind = prediction
+        if predictor is not None:
+            self.predictor = predictor
+        elif prediction == "wingbeat":
+            self.predictor = WingbeatPrediction(design, horizon, compiled)
+        else:
+            self.predictor = AveragedPrediction(design, horizon, n_phase, averaged_steps,
+                                                correct, compiled)
+        pr = self.predictor
+        self.weights = weights or bryson_weights(design, position, input_weight)
+        self.lqr = LQR(design, self.weights)  # the terminal cost P (and the test's reference)
+        # xi = (the predictor's states, previous command), as names of the design's s
+        self.xi_names = pr.names + PREVIOUS
+        self.xi_idx = design.index(self.xi_names)
+        ns, na, N = len(self.xi_names), len(design.axes), horizon
+        self.ns, self.na, self.nx = ns, na, pr.nx
+        st = design.model.state
+        self.xi_orbit = np.r_[design.x_orbit[[st.index(n) for n in pr.names]], np.zeros(na)]
+        self.Ds = state_scales(design, self.xi_names)
+        self.Dv = np.array([AXIS_SCALES[a] for a in design.axes])
+        Q = np.zeros((ns, ns))
+        wi = [self.xi_names.index(n) for n in self.weights.states]
+        Q[np.ix_(wi, wi)] = self.weights.Q
+        P = np.zeros((ns, ns))
+        li = [self.xi_names.index(n) for n in self.lqr.states]
+        P[np.ix_(li, li)] = self.lqr.P
+        self.Q, self.P, self.R = Q, P, self.weights.R
+        self.slack_weight = slack_weight
+        self.torque_margin, self.torque_target = torque_margin, torque_target
+        self.max_torque_rounds = max_torque_rounds
+
+        # the torque rows (as LinearMPC keeps them) and their linearisation along the nodes
+        tq = design.torque
+        self.n_t = min(torque_steps, N)
+        keep = [r for r in _phase_rows(tq.n_phase, torque_phases)
+                if abs(tq.u0[r]) >= (1 - torque_window) * tq.limit]
+        self.keep, self.sign = keep, np.sign(tq.u0[keep])
+        vs_, vps = ca.SX.sym("v", na), ca.SX.sym("vp", na)
+        u = tq.exact(vs_, vps)[keep]
+        self._torque = ca.Function("nmpc_torque", [vs_, vps],
+                                   [u, ca.jacobian(u, vs_), ca.jacobian(u, vps)])
+        self._torque_n = self._torque.map(self.n_t) if self.n_t else None
+        self.lo, self.hi = control_bounds(design.insect)
+        self.smax = design.insect.limits.stroke_max
+        self.reach_rows, self.reach_0 = _stroke_reach_rows(design.z_orbit, design.mixer)
+        self._build_qp(qp_options or {})
+        self.reset()
+
+    # --- the QP's structure -----------------------------------------------------------------
+
+    def _build_qp(self, options: dict):
+        ns, na, N, n_t = self.ns, self.na, self.N, self.n_t
+        nk = len(self.keep)
+        nu = [na + (1 if j < n_t else 0) for j in range(N)]
+        ng = [8 + 4 + (nk if j < n_t else 0) for j in range(N)] + [0]
+        # variable offsets: [xi_0, u_0, xi_1, u_1, ..., xi_N]
+        xo, uo, pos = [], [], 0
+        for j in range(N):
+            xo.append(pos)
+            pos += ns
+            uo.append(pos)
+            pos += nu[j]
+        xo.append(pos)
+        pos += ns
+        self.n_var = pos
+        go, co, row = [], [], 0  # gap and lincon row offsets
+        for j in range(N):
+            go.append(row)
+            row += ns
+            co.append(row)
+            row += ng[j]
+        self.n_con = row
+        self.xo, self.uo, self.go, self.co, self.nu_stage, self.ng = xo, uo, go, co, nu, ng
+        nx = self.nx
+        mask = np.zeros((self.n_con, self.n_var), bool)
+        for j in range(N):
+            g, x, u, xn = go[j], xo[j], uo[j], xo[j + 1]
+            mask[g:g + nx, x:x + ns] = True  # F's rows on xi_j (state and previous command)
+            mask[g:g + nx, u:u + na] = True  # on v_j
+            mask[g + nx + np.arange(na), u + np.arange(na)] = True  # previous <- v_j
+            mask[g + np.arange(ns), xn + np.arange(ns)] = True  # -I
+            c = co[j]
+            mask[c:c + 12, u:u + na] = True  # ranges and reach on v_j
+            if j < n_t:
+                prev = x + nx + np.arange(na)
+                mask[np.ix_(c + 12 + np.arange(nk), prev)] = True
+                mask[c + 12:c + 12 + nk, u:u + na] = True
+                mask[c + 12:c + 12 + nk, u + na] = True  # slack
+        r, c = np.nonzero(mask.T)  # column-major: CasADi's nonzero order
+        self._a_rows, self._a_cols = c, r
+        self.A_sp = ca.Sparsity.triplet(self.n_con, self.n_var, c.tolist(), r.tolist())
+        # the Gauss-Newton Hessian: constant
+        Hd = np.zeros((self.n_var, self.n_var))
+        Qs = self.Ds[:, None] * self.Q * self.Ds[None, :]
+        Rs = self.Dv[:, None] * self.R * self.Dv[None, :]
+        Ps = self.Ds[:, None] * self.P * self.Ds[None, :]
+        for j in range(N):
+            Hd[xo[j]:xo[j] + ns, xo[j]:xo[j] + ns] = 2 * Qs
+            Hd[uo[j]:uo[j] + na, uo[j]:uo[j] + na] = 2 * Rs
+            if j < n_t:
+                Hd[uo[j] + na, uo[j] + na] = 2.0 / self.slack_weight
+        Hd[xo[N]:, xo[N]:] = 2 * Ps
+        Hd = 0.5 * (Hd + Hd.T)
+        self._H = H = ca.sparsify(ca.DM(Hd))
+        opts = {"N": N, "nx": [ns] * (N + 1), "nu": nu + [0], "ng": ng, "error_on_fail": False,
+                "hpipm": {"iter_max": 100, "mode": "speed",
+                          # its default residual tolerances (1e-8 on the gradient) are not
+                          # reached at this problem's scale (the terminal cost's entries are
+                          # ~1e3): the iterate matched qrqp's solution to 1e-12 but was not
+                          # declared converged in 300 iterations
+                          "res_g_max": 1e-5, "res_b_max": 1e-7, "res_d_max": 1e-7,
+                          "res_m_max": 1e-7, **options}}
+        self.solver = ca.conic("nmpc_qp", "hpipm", {"h": H.sparsity(), "a": self.A_sp}, opts)
+        self.qp_options = opts
+
+    # --- the real-time iteration ------------------------------------------------------------
+
+    def reset(self):
+        """A fresh start: the trajectory is initialised from the reference at the next step."""
+        self.k = 0
+        self.xi_bar = None
+        self.v_bar = None
+        self._w = None
+        self.stats: list[dict] = []
+
+    def reference(self, k: int):
+        """(r (N+1, ns), v_ref (N, na)): the reference over the horizon from wingbeat k, in xi
+        (absolute: orbit + the plan's deviation)."""
+        if self.plan is None:
+            r = np.tile(self.xi_orbit, (self.N + 1, 1))
+            return r, np.zeros((self.N, self.na))
+        s = self.plan.states_over(k, self.N + 1)[:, self.xi_idx]
+        return self.xi_orbit + s, self.plan.commands_over(k, self.N)
+
+    def xi_of(self, estimate) -> np.ndarray:
+        return self.xi_orbit + np.asarray(estimate, float)[self.xi_idx]
+
+    def step(self, estimate, reference=None):
+        v = self.iterate(self.xi_of(estimate), shift=True)
+        self.k += 1
+        return v
+
+    def converge(self, estimate, iterations: int = 10) -> np.ndarray:
+        """Several SQP iterations at the same wingbeat (no shift, no time advance): the fixed
+        point of the RTI for this estimate (tests)."""
+        xi0 = self.xi_of(estimate)
+        v = self.iterate(xi0, shift=self.xi_bar is not None)
+        for _ in range(iterations - 1):
+            v = self.iterate(xi0, shift=False)
+        return v
+
+    def _rollout(self, xi0, r, v_ref):
+        """The trajectory of the predictor from xi0 under the LQR's tracking law v = v_ref -
+        K (xi - r): a cold start without defects (N sequential map evaluations, once)."""
+        N, nx = self.N, self.nx
+        Xb, Vb = np.zeros((N + 1, self.ns)), np.zeros((N, self.na))
+        Xb[0] = xi0
+        lq = self.lqr
+        li = [self.xi_names.index(n) for n in lq.states]
+        for j in range(N):
+            Vb[j] = v_ref[j] - lq.K @ (Xb[j] - r[j])[li]
+            rows = np.repeat(Xb[j:j + 1], N, axis=0)
+            vv = np.repeat(Vb[j:j + 1], N, axis=0)
+            Xb[j + 1, :nx] = self.predictor.values(rows[:, :nx], vv, rows[:, nx:])[0]
+            Xb[j + 1, nx:] = Vb[j]
+        return Xb, Vb
+
+    def iterate(self, xi0: np.ndarray, shift: bool) -> np.ndarray:
+        t_start = time.perf_counter()
+        N, ns, na, nx = self.N, self.ns, self.na, self.nx
+        r, v_ref = self.reference(self.k)
+        if self.xi_bar is None:  # cold: the LQR's flight from the estimate along the reference
+            self.xi_bar, self.v_bar = self._rollout(xi0, r, v_ref)
+        elif shift:
+            self.xi_bar = np.vstack([self.xi_bar[1:], self.xi_bar[-1:]])
+            self.v_bar = np.vstack([self.v_bar[1:], self.v_bar[-1:]])
+        self.xi_bar[0] = xi0
+        Xb, Vb = self.xi_bar, self.v_bar
+        X, VP = Xb[:N, :nx], Xb[:N, nx:]
+        t0 = time.perf_counter()
+        F, Jx, Jv, Jp = self.predictor.jacobians(X, Vb, VP)
+        t_model = time.perf_counter() - t0
+        Ds, Dv = self.Ds, self.Dv
+        Dx, Dp = Ds[:nx], Ds[nx:]
+        defects = np.c_[F, Vb] - Xb[1:]  # of the linearisation trajectory
+        A = np.zeros((self.n_con, self.n_var))
+        lba, uba = np.zeros(self.n_con), np.zeros(self.n_con)
+        g = np.zeros(self.n_var)
+        lbx, ubx = np.full(self.n_var, -np.inf), np.full(self.n_var, np.inf)
+        z_bar = self.design.z_orbit + Vb @ self.design.mixer.T
+        Ms = self.design.mixer * Dv[None, :]
+        Rr = self.reach_rows * Dv[None, :]
+        reach = self.reach_0 + Vb @ self.reach_rows.T
+        Qs_g = 2 * Ds * ((Xb - r) @ self.Q)  # gradients (rows: nodes)
+        Rs_g = 2 * Dv * ((Vb - v_ref) @ self.R)
+        lim = self.design.torque.limit
+        if self.n_t:
+            Tu, Tv, Tp = self._torque_n(Vb[:self.n_t].T, VP[:self.n_t].T)
+            Tu = np.asarray(Tu).T
+            nk = len(self.keep)
+            # the mapped Jacobians side by side: (nk, n_t na) -> (n_t, nk, na)
+            Tv = np.asarray(Tv).reshape(nk, self.n_t, na).transpose(1, 0, 2)
+            Tp = np.asarray(Tp).reshape(nk, self.n_t, na).transpose(1, 0, 2)
+        for j in range(N):
+            gj, xj, uj, xn, cj = self.go[j], self.xo[j], self.uo[j], self.xo[j + 1], self.co[j]
+            A[gj:gj + nx, xj:xj + nx] = Jx[j] * Dx[None, :] / Dx[:, None]
+            A[gj:gj + nx, xj + nx:xj + ns] = Jp[j] * Dp[None, :] / Dx[:, None]
+            A[gj:gj + nx, uj:uj + na] = Jv[j] * Dv[None, :] / Dx[:, None]
+            A[gj + nx + np.arange(na), uj + np.arange(na)] = Dv / Dp
+            A[gj + np.arange(ns), xn + np.arange(ns)] = -1.0
+            lba[gj:gj + ns] = uba[gj:gj + ns] = -defects[j] / Ds
+            A[cj:cj + 8, uj:uj + na] = Ms
+            lba[cj:cj + 8], uba[cj:cj + 8] = self.lo - z_bar[j], self.hi - z_bar[j]
+            A[cj + 8:cj + 12, uj:uj + na] = Rr
+            lba[cj + 8:cj + 12], uba[cj + 8:cj + 12] = -np.inf, self.smax - reach[j]
+            if j < self.n_t:
+                sg = self.sign[:, None] / lim
+                rows = slice(cj + 12, cj + 12 + len(self.keep))
+                A[rows, xj + nx:xj + ns] = sg * Tp[j] * Dp[None, :]
+                A[rows, uj:uj + na] = sg * Tv[j] * Dv[None, :]
+                A[rows, uj + na] = -1.0 / self.slack_weight
+                lba[rows] = -np.inf
+                uba[rows] = self.torque_margin - self.sign * Tu[j] / lim
+                g[uj + na] = 1.0
+                lbx[uj + na] = 0.0
+            g[xj:xj + ns] = Qs_g[j]
+            g[uj:uj + na] = Rs_g[j]
+        g[self.xo[N]:] = 2 * Ds * ((Xb[N] - r[N]) @ self.P)
+        lbx[:ns] = ubx[:ns] = 0.0  # xi_0 is the estimate: the linearisation point itself
+        a = ca.DM(self.A_sp, A[self._a_rows, self._a_cols])
+        torque_rows = [np.arange(self.co[j] + 12, self.co[j] + 12 + len(self.keep))
+                       for j in range(self.n_t)]
+        margin, solve_wall, iterations = self.torque_margin, 0.0, 0
+        tq = self.design.torque
+        exact = None
+        for rounds in range(1, self.max_torque_rounds + 1):
+            t0 = time.perf_counter()
+            args = {"h": self._H, "g": g, "a": a, "lba": lba, "uba": uba, "lbx": lbx,
+                    "ubx": ubx}
+            if self._w is not None:
+                args["x0"] = self._w
+            sol = self.solver(**args)
+            solve_wall += time.perf_counter() - t0
+            qs = self.solver.stats()
+            iterations += int(qs.get("iter_count", 0))
+            if not qs.get("success", False):
+                raise NMPCError(f"HPIPM: {qs.get('return_status')} after "
+                                f"{qs.get('iter_count')} iterations (the QP has a solution "
+                                "for every start: the slack makes it feasible)")
+            w = sol["x"].full().ravel()
+            dv0 = w[self.uo[0]:self.uo[0] + na] * Dv
+            v0 = Vb[0] + dv0
+            if self.torque_target is None or not self.n_t:
+                break
+            exact = float(np.abs(tq.exact(v0, Xb[0, nx:]).full()).max())
+            excess = exact / lim - self.torque_target
+            if excess <= 0 or rounds == self.max_torque_rounds:
+                break
+            margin -= excess
+            for rows in torque_rows:
+                uba[rows] -= excess
+        # the step, in full (the real-time iteration)
+        for j in range(N + 1):
+            self.xi_bar[j] += Ds * w[self.xo[j]:self.xo[j] + ns]
+        for j in range(N):
+            self.v_bar[j] += Dv * w[self.uo[j]:self.uo[j] + na]
+        self._w = None  # an interior-point method gains little from a primal guess
+        slack = [w[self.uo[j] + na] / self.slack_weight * lim for j in range(self.n_t)]
+        self.stats.append({
+            "wall_s": time.perf_counter() - t_start, "model_s": t_model,
+            "qp_s": solve_wall, "iterations": iterations, "torque_rounds": rounds,
+            "slack_Nm": float(max(slack, default=0.0)), "exact_torque_Nm": exact,
+            "torque_margin": float(margin),
+            "defect_max": float(np.max(np.abs(defects / Ds)))})
+        return self.v_bar[0].copy()

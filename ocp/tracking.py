@@ -1,0 +1,209 @@
+"""A planned maneuver as the reference of a wingbeat-rate controller, and LQR tracking of it.
+
+The planner (ocp.maneuver.ManeuverProblem) plans on the prescribed-kinematics averaged model
+from the hover trim (ocp.trim.hover_trim): body states x_k (12) at the wingbeat boundaries and
+8 control parameters z_k per wingbeat. The closed loop (analysis.closed_loop) commands the
+commanded plant (vifs_sym.generator.CommandedModel) in the 6 control axes v around its own
+periodic orbit, z = z_orbit + M v, and measures at phase 0 of that orbit. `plan_reference` turns
+the plan into the design model's coordinates (ocp.design: s = plant state - orbit state at
+phase 0, previous command), and says what that costs:
+
+- Commands. v_ref,k = M^+ (z_k - z_hover): the plan's change from its own hover (the trim's
+  control parameters), projected onto the axes by least squares, applied around the plant's
+  orbit (z_orbit is not the trim's z: the wings driven through the thorax hover with other
+  parameters). The axes do not span the collective mid-stroke angle of attack and the
+  collective rotation timing: that part of the plan is lost (`lost`: the largest lost change
+  per parameter, and what it did, the averaged model's acceleration with the plan's z minus
+  with the projected one, at the planned states). M's columns are orthogonal, so the rest is
+  kept exactly.
+- States. The plan's states are the averaged model's, whose hover is the trim state; the loop
+  measures the plant at phase 0 of its orbit, which differs from the trim by the orbit's
+  ripple (the pitch rate at phase 0 alone is rad/s off the mean) and by where the orbit is put
+  (the height). The reference is the planned state plus that offset, delta = x_orbit - x_trim
+  (body states), its position part rotated about the vertical by the plan's yaw change (the
+  orbit's ripple turns with the body; velocities and rates are body-frame and attitude offsets
+  small, so those parts are added as they are): s_ref,k = (x_k - x_trim) + (Rz(yaw_k - yaw_0)
+  - I) delta_position, in the body rows. The offset is that of hover: the ripple of a
+  maneuvering body differs from it by the change of the wingbeat's motion, not modelled.
+- Wings and previous command. The previous-command rows are v_ref,k-1 (the feedback acts on
+  them: the generator's blend depends on the previous command). The wings' rows are where the
+  design model's linear wing rows take the wings along the planned body states and commands,
+  from the orbit (they are stable and fast: the thorax settles within a wingbeat or two).
+- Past the plan's end: hover at the end state (commands zero, the wings back on the orbit).
+
+`Tracking` wraps a controller with the plan: v_k = v_ref,k + controller.step(s_k, s_ref,k),
+feedforward of the planned commands plus the controller's feedback of the deviation from the
+planned state (the LQR: -K (s - s_ref)).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vifs_sym.body import BODY
+from vifs_sym.controls import CONTROLS
+
+from .design import AXES, PREVIOUS, DesignModel
+from .lqr import Controller
+
+
+@dataclass
+class Plan:
+    """The reference of a planned maneuver in the design model's coordinates: s (n+1, ns) the
+    state deviation from the orbit at each wingbeat boundary (design.states), v (n, 6) the
+    commands' axes. Past the end, `state` and `command` give hover at the end state."""
+
+    s: np.ndarray
+    v: np.ndarray
+    states: list[str]
+    kind: str = "plan"
+    lost: dict = field(default_factory=dict)
+    offset: dict = field(default_factory=dict)
+
+    @property
+    def n_beats(self) -> int:
+        return len(self.v)
+
+    def command(self, k: int) -> np.ndarray:
+        return self.v[k] if 0 <= k < len(self.v) else np.zeros(self.v.shape[1])
+
+    def state(self, k: int) -> np.ndarray:
+        if k <= len(self.v):
+            return self.s[max(k, 0)]
+        s = self.s[-1].copy()
+        wings = [i for i, n in enumerate(self.states) if n.startswith(("stroke", "rotation"))]
+        s[wings] = 0.0
+        s[[self.states.index(n) for n in PREVIOUS]] = self.command(k - 1)
+        return s
+
+    def states_over(self, k: int, n: int) -> np.ndarray:
+        """(n, ns): the reference at boundaries k .. k + n - 1."""
+        return np.array([self.state(j) for j in range(k, k + n)])
+
+    def commands_over(self, k: int, n: int) -> np.ndarray:
+        return np.array([self.command(j) for j in range(k, k + n)])
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "n_beats": self.n_beats, "projection_lost": self.lost,
+                "state_offset": self.offset}
+
+
+def load_plan(path) -> dict:
+    """The plan of a `vifs maneuver --out DIR` record (maneuver_KIND.json): body states x
+    (n+1, 12), control parameters z (n, 8), kind. One clear error per missing or bad field."""
+    path = Path(path)
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"plan {str(path)!r}: cannot be read as JSON ({e})") from e
+    res = rec.get("result", rec)  # a maneuver study's record holds the result under "result"
+    try:
+        x, z = np.array(res["x"], float), np.array(res["z_rad"], float)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"plan {str(path)!r}: expected fields x (n+1 x 12) and z_rad (n x 8) "
+                         f"of a maneuver record ({e!r})") from e
+    if x.ndim != 2 or z.ndim != 2 or x.shape[1] != BODY.size or z.shape[1] != len(CONTROLS) \
+            or x.shape[0] != z.shape[0] + 1 or not (np.isfinite(x).all() and np.isfinite(z).all()):
+        raise ValueError(f"plan {str(path)!r}: x has shape {x.shape}, z_rad {z.shape}; expected "
+                         f"(n+1, {BODY.size}) and (n, {len(CONTROLS)}) finite numbers")
+    kind = res.get("maneuver", {}).get("kind", rec.get("kind", "plan"))
+    return {"x": x, "z": z, "kind": kind}
+
+
+def _rz(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def plan_reference(design: DesignModel, x_plan, z_plan, x_trim, z_hover, averaged=None,
+                   kind: str = "plan") -> Plan:
+    """The Plan of a planned maneuver (module docstring): x_plan (n+1, 12) body states and
+    z_plan (n, 8) control parameters of the averaged model from the trim (x_trim, its hover
+    control parameters z_hover). averaged: the planner's AveragedModel (input z), to say what
+    the projection onto the axes loses in acceleration (None: in rad only)."""
+    x_plan, z_plan = np.asarray(x_plan, float), np.asarray(z_plan, float)
+    x_trim, z_hover = np.asarray(x_trim, float), np.asarray(z_hover, float)
+    n = z_plan.shape[0]
+    M = design.mixer
+    v = np.linalg.lstsq(M, (z_plan - z_hover).T, rcond=None)[0].T  # (n, 6)
+    kept = z_hover + v @ M.T
+    residual = z_plan - kept
+    lost = {"max_rad": {c: float(np.abs(residual[:, i]).max()) for i, c in enumerate(CONTROLS)
+                        if np.abs(residual[:, i]).max() > 1e-12},
+            "definition": "z_plan - (z_hover + M v_ref): what the 6 axes cannot command"}
+    if averaged is not None and n:
+        xs = x_plan[:-1]
+        full = np.array([averaged.dynamics(x, z, averaged.p0, 0).full().ravel()
+                         for x, z in zip(xs, z_plan, strict=True)])
+        proj = np.array([averaged.dynamics(x, z, averaged.p0, 0).full().ravel()
+                         for x, z in zip(xs, kept, strict=True)])
+        diff = full - proj
+        lost["acceleration_max"] = {
+            "linear_m_s2": float(np.abs(BODY.get(diff.T, "velocity")).max()),
+            "angular_rad_s2": float(np.abs(BODY.get(diff.T, "angular_velocity")).max())}
+        lost["acceleration_definition"] = ("the averaged model's body acceleration with the "
+                                           "plan's z minus with the projected z, at the planned "
+                                           "states (largest over the wingbeats)")
+    st = design.model.state
+    x_orbit_body = st.get(design.x_orbit, BODY.names)
+    delta = x_orbit_body - x_trim
+    d_pos = BODY.get(delta, "position")
+    yaw0 = BODY.get(x_plan[0], "yaw")
+    ns = len(design.states)
+    s = np.zeros((n + 1, ns))
+    body = design.index(BODY.names)
+    for k in range(n + 1):
+        dev = x_plan[k] - x_trim
+        turn = _rz(BODY.get(x_plan[k], "yaw") - yaw0)
+        BODY.set(dev, "position", BODY.get(dev, "position") + (turn - np.eye(3)) @ d_pos)
+        s[k, body] = dev
+    prev = design.index(PREVIOUS)
+    for k in range(1, n + 1):
+        s[k, prev] = v[k - 1]
+    # the wings along the plan, by the design model's linear wing rows from the orbit
+    wings = [i for i, nm in enumerate(design.states) if nm.startswith(("stroke", "rotation"))]
+    if wings:
+        Phi, Gamma = design.Phi, design.Gamma
+        for k in range(n):
+            s[k + 1, wings] = Phi[wings] @ s[k] + Gamma[wings] @ v[k]
+    offset = {"body_offset": dict(zip(BODY.names, delta.tolist(), strict=True)),
+              "definition": "orbit state at phase 0 minus the trim state (body); its position "
+                            "part turns with the plan's yaw"}
+    return Plan(s=s, v=v, states=list(design.states), kind=kind, lost=lost, offset=offset)
+
+
+class Tracking(Controller):
+    """A controller tracking a Plan: v_k = v_ref,k + controller.step(s_k, s_ref,k), k the
+    wingbeats since reset() (module docstring). The wrapped controller's own reference is the
+    planned state; its feedback is what it adds to the planned command."""
+
+    def __init__(self, controller: Controller, plan: Plan):
+        self.controller, self.plan = controller, plan
+        self.name = f"{controller.name}+plan"
+        self.k = 0
+
+    @property
+    def stats(self):
+        return getattr(self.controller, "stats", [])
+
+    def __getattr__(self, name):  # spectral_radius, K, ... of the wrapped controller
+        if name == "controller":
+            raise AttributeError(name)
+        return getattr(self.controller, name)
+
+    def reset(self):
+        self.k = 0
+        self.controller.reset()
+
+    def step(self, estimate, reference=None):
+        k = self.k
+        self.k += 1
+        return self.plan.command(k) + self.controller.step(estimate, self.plan.state(k))
+
+
+__all__ = ["AXES", "Plan", "Tracking", "load_plan", "plan_reference"]

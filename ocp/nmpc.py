@@ -99,12 +99,13 @@ class WingbeatPrediction:
     kind = "wingbeat"
 
     def __init__(self, design: DesignModel, horizon: int, compiled: bool = True,
-                 method: str = "rk4"):
+                 method: str = "rk4", jacobian_nodes: int | None = None):
         ins = design.insect
         self.model = bare = CommandedModel(ins, design.model.controls.u_base)
         self.names = list(bare.state.names)
         nx, na, S = bare.nx, len(design.axes), design.steps_per_beat
         self.nx, self.na = nx, na
+        self.jacobian_nodes = nj = horizon if jacobian_nodes is None else jacobian_nodes
         step = explicit_rk_step(bare.dynamics, method)
         x, v, vp, t = ca.SX.sym("x", nx), ca.SX.sym("v", na), ca.SX.sym("vp", na), ca.SX.sym("t")
         J = ca.SX.sym("J", nx, nx + 2 * na)
@@ -122,13 +123,12 @@ class WingbeatPrediction:
         XX, JJ = chain.mapaccum("nmpc_beat_jac_acc", S, 2)(
             X0, ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, 2 * na)), V, VP, times)
         XV = value.mapaccum("nmpc_beat_acc", S)(X0, V, VP, times)
-        tag = f"{ins.name}_{S}_{horizon}"
+        tag = f"{ins.name}_{S}"
         with_jac = ca.Function(f"nmpc_wingbeat_jac_{tag}", [X0, V, VP],
-                               [XX[:, -1], JJ[:, -(nx + 2 * na):]])
+                               [XX[:, -1], ca.densify(JJ[:, -(nx + 2 * na):])])
         only = ca.Function(f"nmpc_wingbeat_{tag}", [X0, V, VP], [XV[:, -1]])
-        self.single = only  # one node, uncompiled: for checks
-        self.single_jacobian = with_jac
-        self._jac = _Mapped(with_jac.map(horizon), compiled)
+        self.single_jacobian = with_jac  # one node, uncompiled: for checks
+        self._jac = _Mapped(with_jac.map(nj), compiled) if nj else None
         self._val = _Mapped(only.map(horizon), compiled)
 
     def values(self, X, V, VP) -> np.ndarray:
@@ -136,11 +136,11 @@ class WingbeatPrediction:
         return self._val(X, V, VP)[0].copy()
 
     def jacobians(self, X, V, VP):
-        """(x(T) (N, nx), Jx (N, nx, nx), Jv (N, nx, na), Jp (N, nx, na))."""
-        xT, J = self._jac(X, V, VP)
-        N, nx, na = X.shape[0], self.nx, self.na
-        J = J.reshape(N, nx + 2 * na, nx).transpose(0, 2, 1)
-        return xT.copy(), J[:, :, :nx], J[:, :, nx:nx + na], J[:, :, nx + na:]
+        """(Jx (n, nx, nx), Jv (n, nx, na), Jp (n, nx, na)) at the jacobian_nodes rows given."""
+        _, J = self._jac(X, V, VP)
+        n, nx, na = X.shape[0], self.nx, self.na
+        J = J.reshape(n, nx + 2 * na, nx).transpose(0, 2, 1)
+        return J[:, :, :nx].copy(), J[:, :, nx:nx + na].copy(), J[:, :, nx + na:].copy()
 
 
 def averaged_model(insect, n_phase: int, controls) -> AveragedModel:
@@ -160,8 +160,9 @@ class AveragedPrediction:
                  steps: int = 4, correct: bool = True, compiled: bool = True,
                  exact: WingbeatPrediction | None = None):
         ins, trim = design.insect, design.trim
-        self.exact = exact or WingbeatPrediction(design, horizon, compiled)
+        self.exact = exact or WingbeatPrediction(design, horizon, compiled, jacobian_nodes=0)
         self.names, self.nx, self.na = self.exact.names, self.exact.nx, self.exact.na
+        self.jacobian_nodes = horizon  # cheap: all of them
         self.correct = correct
         controls = ControlMap(trim.u)
         self.averaged = avg = averaged_model(ins, n_phase, controls)
@@ -169,6 +170,7 @@ class AveragedPrediction:
         xb, v = ca.SX.sym("xb", nb), ca.SX.sym("v", na)
         z = ca.DM(controls.z_base) + ca.DM(design.mixer) @ v
         T = 1.0 / ins.kinematics.frequency
+        self.period = T
         h = T / steps
         y = xb
         for _ in range(steps):  # RK4 of the averaged dynamics over one wingbeat, z held
@@ -177,9 +179,27 @@ class AveragedPrediction:
             k3 = avg.dynamics(y + h / 2 * k2, z, avg.p0, 0)
             k4 = avg.dynamics(y + h * k3, z, avg.p0, 0)
             y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        fn = ca.Function(f"nmpc_averaged{n_phase}_{steps}_{ins.name}", [xb, v],
-                         [y, ca.jacobian(y, xb), ca.jacobian(y, v)])
-        self._avg = _Mapped(fn.map(horizon), compiled)
+        # the sensitivities: the continuous Jacobians at the node, held over the wingbeat
+        # (zero-order hold, as the averaged design discretises its A, B): expm([[A, B], [0, 0]]
+        # T) by a 12-term Taylor series of a quarter of it, squared twice (|A T / 4| < 1 at
+        # these rates: error < 1e-9), inside the compiled Function; scipy's expm per node
+        # took ms on the shared machine (multi-threaded BLAS on 18 x 18 matrices). The SX
+        # Jacobian through the RK4 steps of the 16-phase quadrature took ~10 min to compile
+        # and ~1 ms a node to evaluate, more than the exact map's
+        xdot = avg.dynamics(xb, z, avg.p0, 0)
+        aug = ca.vertcat(ca.horzcat(ca.jacobian(xdot, xb), ca.jacobian(xdot, v)),
+                         ca.SX.zeros(na, nb + na)) * (T / 4)
+        E, term = ca.SX.eye(nb + na), ca.SX.eye(nb + na)
+        for i in range(1, 13):
+            term = term @ aug / i
+            E = E + term
+        E = E @ E
+        E = E @ E
+        flow = ca.Function(f"nmpc_averaged{n_phase}_{steps}_{ins.name}", [xb, v], [y])
+        jac = ca.Function(f"nmpc_averaged{n_phase}_zoh_{ins.name}", [xb, v],
+                          [ca.densify(E[:nb, :nb]), ca.densify(E[:nb, nb:])])
+        self._flow = _Mapped(flow.map(horizon), compiled) if not correct else None
+        self._jac = _Mapped(jac.map(horizon), compiled)
         st = design.model.state
         self.body = [self.names.index(n) for n in BODY.names]
         self.wings = [i for i, n in enumerate(self.names) if n not in BODY.names]
@@ -194,35 +214,26 @@ class AveragedPrediction:
         self.W_p = design.Phi[np.ix_(wr, prev)]
         self.W_v = design.Gamma[wr]
 
-    def _body(self, X, V):
-        xb = X[:, self.body] - self.delta
-        y, Ax, Bv = self._avg(xb, V)
-        N, nb = X.shape[0], len(self.body)
-        Ax = Ax.reshape(N, nb, nb).transpose(0, 2, 1)
-        Bv = Bv.reshape(N, self.na, nb).transpose(0, 2, 1)
-        return y + self.delta, Ax, Bv
-
     def values(self, X, V, VP) -> np.ndarray:
         if self.correct:
             return self.exact.values(X, V, VP)
         out = np.zeros_like(X)
-        yb, _, _ = self._body(X, V)
-        out[:, self.body] = yb
+        out[:, self.body] = self._flow(X[:, self.body] - self.delta, V)[0] + self.delta
         dx = X - self.x_orbit
         out[:, self.wings] = (self.x_orbit[self.wings] + dx @ self.W_x.T + VP @ self.W_p.T
                               + V @ self.W_v.T)
         return out
 
     def jacobians(self, X, V, VP):
-        N, nx, na = X.shape[0], self.nx, self.na
-        yb, Ab, Bb = self._body(X, V)
+        N, nx, na, nb = X.shape[0], self.nx, self.na, len(self.body)
+        Ad, Bd = self._jac(X[:, self.body] - self.delta, V)
         Jx, Jv, Jp = np.zeros((N, nx, nx)), np.zeros((N, nx, na)), np.zeros((N, nx, na))
-        Jx[np.ix_(range(N), self.body, self.body)] = Ab
-        Jv[:, self.body, :] = Bb
+        Jx[np.ix_(range(N), self.body, self.body)] = Ad.reshape(N, nb, nb).transpose(0, 2, 1)
+        Jv[:, self.body, :] = Bd.reshape(N, na, nb).transpose(0, 2, 1)
         Jx[:, self.wings, :] = self.W_x
         Jv[:, self.wings, :] = self.W_v
         Jp[:, self.wings, :] = self.W_p
-        return self.values(X, V, VP), Jx, Jv, Jp
+        return Jx, Jv, Jp
 
 
 class NonlinearMPC(Controller):
@@ -239,7 +250,8 @@ class NonlinearMPC(Controller):
                  max_torque_rounds: int = 3, slack_weight: float = 1e4,
                  qp_solver: str = "hpipm", qp_options: dict | None = None,
                  compiled: bool = True, n_phase: int = 16, correct: bool = True,
-                 averaged_steps: int = 4, predictor=None):
+                 averaged_steps: int = 4, jacobian_nodes: int | None = None,
+                 predictor=None):
         if horizon < 1:
             raise ValueError(f"horizon = {horizon}; expected >= 1 wingbeat")
         if prediction not in PREDICTIONS:
@@ -254,7 +266,11 @@ class NonlinearMPC(Controller):
         if predictor is not None:
             self.predictor = predictor
         elif prediction == "wingbeat":
-            self.predictor = WingbeatPrediction(design, horizon, compiled)
+            if jacobian_nodes is not None and not 1 <= jacobian_nodes <= horizon:
+                raise ValueError(f"jacobian_nodes = {jacobian_nodes}; expected 1 to the "
+                                 f"horizon ({horizon})")
+            self.predictor = WingbeatPrediction(design, horizon, compiled,
+                                                jacobian_nodes=jacobian_nodes)
         else:
             self.predictor = AveragedPrediction(design, horizon, n_phase, averaged_steps,
                                                 correct, compiled)
@@ -372,6 +388,7 @@ class NonlinearMPC(Controller):
         self.k = 0
         self.xi_bar = None
         self.v_bar = None
+        self._J = None
         self._w = None
         self.stats: list[dict] = []
 
@@ -421,16 +438,33 @@ class NonlinearMPC(Controller):
         t_start = time.perf_counter()
         N, ns, na, nx = self.N, self.ns, self.na, self.nx
         r, v_ref = self.reference(self.k)
-        if self.xi_bar is None:  # cold: the LQR's flight from the estimate along the reference
+        pr = self.predictor
+        nj = pr.jacobian_nodes
+        cold = self.xi_bar is None
+        if cold:  # the LQR's flight from the estimate along the reference
             self.xi_bar, self.v_bar = self._rollout(xi0, r, v_ref)
         elif shift:
             self.xi_bar = np.vstack([self.xi_bar[1:], self.xi_bar[-1:]])
             self.v_bar = np.vstack([self.v_bar[1:], self.v_bar[-1:]])
+            # the Jacobians past the first jacobian_nodes nodes: the previous iteration's,
+            # shifted with their nodes (exact where they were taken; the last one repeated)
+            self._J = [np.concatenate([J[1:], J[-1:]]) for J in self._J]
         self.xi_bar[0] = xi0
         Xb, Vb = self.xi_bar, self.v_bar
         X, VP = Xb[:N, :nx], Xb[:N, nx:]
         t0 = time.perf_counter()
-        F, Jx, Jv, Jp = self.predictor.jacobians(X, Vb, VP)
+        F = pr.values(X, Vb, VP)
+        if cold:  # every node's, in chunks of the mapped call's size
+            self._J = [np.zeros((N, nx, nx)), np.zeros((N, nx, na)), np.zeros((N, nx, na))]
+            for a in range(0, N, nj):
+                rows = np.minimum(np.arange(a, a + nj), N - 1)
+                for J, new in zip(self._J, pr.jacobians(X[rows], Vb[rows], VP[rows]),
+                                  strict=True):
+                    J[a:a + nj] = new[:len(range(a, min(a + nj, N)))]
+        else:
+            for J, new in zip(self._J, pr.jacobians(X[:nj], Vb[:nj], VP[:nj]), strict=True):
+                J[:nj] = new
+        Jx, Jv, Jp = self._J
         t_model = time.perf_counter() - t0
         Ds, Dv = self.Ds, self.Dv
         Dx, Dp = Ds[:nx], Ds[nx:]

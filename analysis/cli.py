@@ -781,7 +781,7 @@ def _progress(args, what: str, unit: str = "beat") -> ProgressBar | None:
 
 
 def cmd_fly(args) -> int:
-    from .closed_loop import ClosedLoop, Scenario
+    from .closed_loop import Scenario
     from .flight_report import (
         commands_figure,
         estimates_figure,
@@ -792,12 +792,23 @@ def cmd_fly(args) -> int:
 
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
-    _check_flight_size(ins, args.duration, Scenario.steps_per_beat)
+    maneuver = _fly_maneuver(args)
+    duration = args.duration if args.duration is not None else (
+        _FLY_MANEUVER_DURATION if maneuver is not None else 1.0)
+    _check_flight_size(ins, duration, Scenario.steps_per_beat)
+    # a maneuver starts from hover unless told otherwise; a regulation flight from a tilt
+    start = args.start if args.start is not None else (
+        "" if maneuver is not None else "roll=15,pitch=15,x=5")
     sc = Scenario(controller=args.controller, design=args.design, feedback=args.feedback,
-                  duration=args.duration, start=_start(args.start), seed=args.seed,
+                  duration=duration, start=_start(start) if start else {}, seed=args.seed,
                   gust=None if args.gust is None else _gust(args.gust),
                   mismatch={} if args.mismatch is None else _mismatch(args.mismatch),
-                  noise_scale=args.noise)
+                  noise_scale=args.noise, maneuver=maneuver,
+                  nmpc_prediction=args.prediction_model)
+    try:
+        sc.check()
+    except ValueError as e:  # the combination of options (each alone is argparse's)
+        raise UsageError(str(e)) from e
     from .closed_loop import vehicle_with_mismatch
 
     try:  # before the design's work
@@ -808,8 +819,13 @@ def cmd_fly(args) -> int:
     if not args.json:
         print(f"{PROG}: designing the {sc.controller.upper()} loop ({sc.design} model, "
               f"{sc.feedback} feedback)...", file=sys.stderr)
-    loop = ClosedLoop(ins, sc)
-    if sc.controller == "lqr":  # the LQR and its filter compile into the loop, end to end
+    try:
+        loop = _fly_loop(ins, sc)
+    except _NoPlan as e:  # the planner found no maneuver: exit 4, as vifs maneuver does
+        return _no_solution(e.error)
+    if sc.controller == "lqr" and maneuver is None:
+        # the LQR and its filter compile into the loop, end to end (a tracking LQR's reference
+        # changes every wingbeat: it runs from Python)
         from .compiled_loop import CompiledLoop
 
         with closing(_progress(args, "flying")) as bar:
@@ -846,6 +862,55 @@ def cmd_fly(args) -> int:
         print(f"{PROG}: error: {r.diverged}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
+
+
+# a maneuver flight's default length: a 33 mm climb takes ~18 wingbeats, a 30 deg turn 30;
+# the rest is the hover at the end state
+_FLY_MANEUVER_DURATION = 0.4
+
+
+def _fly_maneuver(args):
+    """--maneuver KIND [--maneuver-size X] [--maneuver-beats N] | --plan FILE -> ManeuverSpec."""
+    from .closed_loop import ManeuverSpec
+
+    if args.plan is not None:
+        if not Path(args.plan).is_file():
+            raise UsageError(f"--plan: {_cut(args.plan)!r} is not a file; expected a "
+                             "maneuver_KIND.json written by vifs maneuver --out")
+        return ManeuverSpec(kind=args.maneuver or "plan", plan_file=args.plan)
+    if args.maneuver is None:
+        if args.maneuver_size is not None or args.maneuver_beats is not None:
+            raise UsageError("--maneuver-size and --maneuver-beats need --maneuver KIND")
+        return None
+    kind = args.maneuver
+    size = None
+    if args.maneuver_size is not None:
+        size = _maneuver_size("yaw" if kind in ("yaw", "saccade") else kind,
+                              args.maneuver_size) if kind in _MANEUVER_SIZE else (
+            math.radians(args.maneuver_size) if kind == "saccade" else args.maneuver_size)
+    return ManeuverSpec(kind=kind, size=size, beats=args.maneuver_beats)
+
+
+def _fly_loop(ins, sc):
+    """The designed loop; a maneuver the planner cannot plan or fly exits 2 or 4."""
+    from ocp.collocation import OCPError
+
+    from .closed_loop import ClosedLoop
+
+    try:
+        return ClosedLoop(ins, sc)
+    except OCPError as e:  # ManeuverError: the plan cannot be flown
+        raise _NoPlan(e) from e
+    except ValueError as e:
+        if sc.maneuver is None:
+            raise
+        raise UsageError(f"--maneuver/--plan: {e}") from e
+
+
+class _NoPlan(Exception):
+    def __init__(self, error):
+        super().__init__(str(error))
+        self.error = error
 
 
 # What a closed-loop flight keeps per integrator step, generously: the plant's state (body,
@@ -1179,21 +1244,41 @@ def build_parser() -> argparse.ArgumentParser:
                     "flight.npz and "
                     "flight.json. Exit code 3 if the simulation diverges (the "
                     "data up to then is still written).")
-    p.add_argument("--controller", choices=["lqr", "mpc"], default="mpc",
-                   help="linear MPC with the torque and input limits as constraints (default) "
-                        "or LQR")
+    p.add_argument("--controller", choices=["lqr", "mpc", "nmpc"], default="mpc",
+                   help="linear MPC with the torque and input limits as constraints (default), "
+                        "LQR, or nonlinear MPC (a real-time iteration on the exact "
+                        "one-wingbeat map, ocp.nmpc)")
+    p.add_argument("--maneuver", default=None, choices=["climb", "yaw", "hop", "saccade"],
+                   help="track a planned maneuver (ocp.maneuver, planned first; with "
+                        "--controller lqr or nmpc): the report gives the tracking error "
+                        "against the plan. Saccade where the planner has it")
+    p.add_argument("--maneuver-size", default=None, metavar="X", type=_number(
+        lambda x: x != 0, "a finite nonzero number (deg for yaw and saccade, mm otherwise)"),
+                   help="the maneuver's size in deg (yaw, saccade) or mm (default: the "
+                        "planner's)")
+    p.add_argument("--maneuver-beats", default=None, metavar="N", type=_positive_int(
+        1, 400, "the planner's horizon"),
+                   help="plan the maneuver at minimum effort in N wingbeats (default: minimum "
+                        "time; a 33 mm climb plans in ~30 s, a 90 deg turn in minutes)")
+    p.add_argument("--plan", default=None, metavar="FILE",
+                   help="track the plan in FILE (maneuver_KIND.json of vifs maneuver --out) "
+                        "instead of planning one")
+    p.add_argument("--prediction-model", default="wingbeat", choices=["wingbeat", "averaged"],
+                   help="the NMPC's prediction model: the exact one-wingbeat map (default) or "
+                        "the averaged model's sensitivities on the exact map's values")
     p.add_argument("--design", choices=["wingbeat", "averaged"], default="wingbeat",
                    help="the controller's model: the exact one-wingbeat map (default) or the "
                         "averaged model (wrong laterally; for comparison)")
     p.add_argument("--feedback", choices=["onboard", "mocap", "truth"], default="onboard",
                    help="onboard sensors only (default; position is not observed), with motion "
                         "capture of the position (0.1 mm, 2 ms latency), or the true state")
-    p.add_argument("--duration", type=_positive, default=1.0, metavar="S",
-                   help="simulated time in s (default 1)")
-    p.add_argument("--start", default="roll=15,pitch=15,x=5", metavar="K=V,...",
+    p.add_argument("--duration", type=_positive, default=None, metavar="S",
+                   help="simulated time in s (default 1; with a maneuver "
+                        f"{_FLY_MANEUVER_DURATION:g})")
+    p.add_argument("--start", default=None, metavar="K=V,...",
                    help="the disturbed start, as deviations from hover: roll, pitch, yaw in "
                         "deg, x, y, z in mm, vx, vy, vz in cm/s, wx, wy, wz in rad/s "
-                        "(default roll=15,pitch=15,x=5)")
+                        "(default roll=15,pitch=15,x=5; hover with a maneuver)")
     p.add_argument("--gust", default=None, metavar="SPEED|K=V,...",
                    help="a 1 - cosine gust: its peak speed in m/s (sideways, from 0.1 s for "
                         "50 ms), or speed=..,direction=x|y|z,start=..,duration=..")

@@ -46,7 +46,7 @@ from ocp.lqr import LQR
 from ocp.mpc import LinearMPC
 from ocp.nmpc import PREDICTIONS as NMPC_PREDICTIONS
 from ocp.nmpc import NonlinearMPC
-from ocp.tracking import Plan, Tracking, load_plan, plan_reference
+from ocp.tracking import PROJECTIONS, Plan, Tracking, load_plan, plan_reference
 from vifs_sym.body import BODY
 from vifs_sym.environment import DiscreteGust, Environment
 from vifs_sym.generator import TORQUE_COMMAND, CommandedModel
@@ -90,8 +90,12 @@ class ManeuverSpec:
     size: float | None = None
     beats: int | None = None
     plan_file: str | None = None
+    projection: str = "acceleration"  # of the plan's commands onto the axes (ocp.tracking)
 
     def check(self) -> None:
+        if self.projection not in PROJECTIONS:
+            raise ValueError(f"maneuver projection = {self.projection!r}; expected one of "
+                             f"{PROJECTIONS}")
         if self.plan_file is None and self.kind not in MANEUVERS:
             raise ValueError(f"maneuver kind = {self.kind!r}; expected one of {MANEUVERS}")
         if self.size is not None and not (math.isfinite(self.size) and self.size != 0):
@@ -102,7 +106,7 @@ class ManeuverSpec:
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "size": self.size, "beats": self.beats,
-                "plan_file": self.plan_file}
+                "plan_file": self.plan_file, "projection": self.projection}
 
 
 def planned_maneuver(insect: vs.Insect, spec: ManeuverSpec, design: DesignModel) -> Plan:
@@ -129,7 +133,7 @@ def planned_maneuver(insect: vs.Insect, spec: ManeuverSpec, design: DesignModel)
             res = problem.solve(man, spec.beats)
         x, z, kind = res.x, res.z, spec.kind
     return plan_reference(design, x, z, trim.x, problem.z_hover, averaged=problem.plant,
-                          kind=kind)
+                          kind=kind, projection=spec.projection)
 
 
 @dataclass
@@ -155,6 +159,9 @@ class Scenario:
     maneuver: ManeuverSpec | None = None  # a planned maneuver to track (lqr, nmpc)
     nmpc_prediction: str = "wingbeat"  # the NMPC's prediction model (ocp.nmpc.PREDICTIONS)
     nmpc_horizon: int = 5  # wingbeats
+    # exact Jacobians at the first nodes, the rest shifted (ocp.nmpc); 1 tracked as all 5 did
+    # (a 5 mm climb: 2.67 against 2.65 mm RMS) at half the time (3.6 against 7.2 ms median)
+    nmpc_jacobian_nodes: int | None = 1
 
     def check(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -208,7 +215,8 @@ class Scenario:
                 "steps_per_beat": self.steps_per_beat,
                 "maneuver": None if self.maneuver is None else self.maneuver.to_dict(),
                 **({"nmpc_prediction": self.nmpc_prediction,
-                    "nmpc_horizon_beats": self.nmpc_horizon}
+                    "nmpc_horizon_beats": self.nmpc_horizon,
+                    "nmpc_jacobian_nodes": self.nmpc_jacobian_nodes}
                    if self.controller == "nmpc" else {})}
 
 
@@ -325,7 +333,10 @@ class ClosedLoop:
             self.controller = NonlinearMPC(self.design, horizon=scenario.nmpc_horizon,
                                            prediction=scenario.nmpc_prediction,
                                            position=position, input_weight=weight,
-                                           plan=self.plan, compiled=scenario.compiled)
+                                           plan=self.plan, compiled=scenario.compiled,
+                                           jacobian_nodes=(scenario.nmpc_jacobian_nodes
+                                                           if scenario.nmpc_prediction ==
+                                                           "wingbeat" else None))
         else:
             self.controller = LinearMPC(self.design, horizon=scenario.horizon,
                                         position=position, input_weight=weight,

@@ -40,6 +40,31 @@ def _why_not(s: dict, sc) -> list[str]:
     return [line]
 
 
+def _tracking_lines(s: dict) -> list[str]:
+    """The report's lines on tracking a planned maneuver (closed_loop.tracking_errors)."""
+    t, plan = s["tracking"], s["plan"]
+    lost = plan["projection_lost"]
+    pc, fc = t["planned_change"], t["flown_change"]
+    change = ", ".join(f"{k[1:-2] if k != 'dyaw_rad' else 'yaw'} "
+                       + (f"{math.degrees(fc[k]):+.1f}/{math.degrees(pc[k]):+.1f} deg"
+                          if k == "dyaw_rad" else f"{fc[k] * 1e3:+.2f}/{pc[k] * 1e3:+.2f} mm")
+                       for k in pc if abs(pc[k]) > 1e-9 or abs(fc[k]) > 1e-4)
+    out = [f"tracking      {plan['kind']} plan of {plan['n_beats']} wingbeats: position RMS "
+           f"{t['position_rms_m'] * 1e3:.2f} mm, max {t['position_max_m'] * 1e3:.2f} mm; "
+           f"attitude RMS {t['attitude_rms_deg']:.2f} deg, max {t['attitude_max_deg']:.2f} deg "
+           "(against the plan, at the wingbeat boundaries)",
+           f"              flown/planned: {change or 'no change'}"]
+    if lost.get("max_rad"):
+        worst = max(lost["max_rad"].values())
+        acc = lost.get("acceleration_max", {})
+        out.append(f"              the 6 control axes cannot command up to "
+                   f"{math.degrees(worst):.1f} deg of the plan's collective angle of attack "
+                   f"and rotation timing" + (f" (worth up to {acc['linear_m_s2']:.2f} m/s2 "
+                                             f"and {acc['angular_rad_s2']:.2f} rad/s2)"
+                                             if acc else ""))
+    return out
+
+
 def format_flight(r: FlightResult) -> str:
     s, sc = r.summary, r.scenario
     T = r.design.period
@@ -82,6 +107,8 @@ def format_flight(r: FlightResult) -> str:
         "clipped to the kinematic ranges",
         f"power         mean actuator power {s['mean_power_W'] * 1e3:.3g} mW",
     ]
+    if "tracking" in s:
+        lines += _tracking_lines(s)
     if s["estimation_rms"]:
         e = s["estimation_rms"]
         parts = [f"{n} {math.degrees(v):.2f} deg" for n, v in e.items()
@@ -97,7 +124,8 @@ def format_flight(r: FlightResult) -> str:
         ctl = (f"controller    median {med * 1e6:.0f} us, 99th percentile {p99 * 1e6:.0f} us "
                "a wingbeat")
     if "mpc_iterations_median" in s:
-        ctl += f" (OSQP median {s['mpc_iterations_median']:.0f} iterations)"
+        qp = "HPIPM" if sc.controller == "nmpc" else "OSQP"
+        ctl += f" ({qp} median {s['mpc_iterations_median']:.0f} iterations)"
     lines += [ctl, f"speed         {s['real_time_factor']:.1f}x real time "
                    f"({s['wall_s']:.2f} s for {s['simulated_s']:.2f} s)"]
     return "\n".join(lines)

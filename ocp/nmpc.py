@@ -11,7 +11,7 @@ command. One shooting interval per wingbeat, N of them:
     subject to xi_0 = the estimate,  xi_{j+1} = (F(x_j, v_j, v_{j-1}), v_j),
                z_orbit + M v_j inside the control parameters' ranges and the stroke reach,
                |torque(v_j, v_{j-1})| <= margin u_max + eps_j at the torque model's phases for
-               the first `torque_steps` wingbeats, eps_j >= 0,
+               the first `torque_steps` wingbeats (default the whole horizon), eps_j >= 0,
 
 Q, R by Bryson's rule and P the LQR's cost-to-go (ocp.lqr, the same weights), r_j, v_ref,j a
 planned maneuver (ocp.tracking.Plan; past its end, hover at its end state) or hover at the orbit.
@@ -26,11 +26,16 @@ constraint is active the QP is the LQR's problem over the horizon: with the term
 first command is the LQR's (tests/test_nmpc.py checks it).
 
 The torque limit: the generator's commanded torque at the torque model's phases
-(ocp.design.TorqueModel.exact, the same rows LinearMPC keeps: on the side, and at the phases,
-where the hover torque is within torque_window of the limit), linearised at each shooting node,
-softened by an exact-penalty slack, and, as LinearMPC does, the first command's exact torque is
-checked after the QP; over torque_target x limit the QP is solved again with the torque rows'
-bound lowered by the excess (at most max_torque_rounds solves).
+(ocp.design.TorqueModel.exact at its phases, both signs), linearised at each shooting node of
+the whole horizon, softened by an exact-penalty slack (rho = 1e6 per unit of the limit), and,
+as LinearMPC does, the first command's exact torque is checked after the QP; over
+torque_target x limit the QP is solved again with the torque rows' bound lowered by the excess
+(at most max_torque_rounds solves). Each of these was measured necessary from a 10 + 10 deg
+truth start (tests/test_nmpc.py): with LinearMPC's choices (2 wingbeats of rows, the hover's
+side, rho = 1e4 in its units) the flown torque reached 12-24 uN m: the slack's price was below
+the tracking cost's multipliers, and a command inside the limit left the next one outside.
+Later commands are also held in a trust region of max_step axis scales around the shifted
+guess, and the rotation timing within max_rotation_timing of the orbit's (as the planner).
 
 Prediction models (`prediction=`):
 - "wingbeat": the exact one-wingbeat map of the design plant (vifs_sym.integrators'
@@ -59,7 +64,7 @@ import numpy as np
 
 from vifs_sym.averaging import AveragedModel
 from vifs_sym.body import BODY
-from vifs_sym.controls import ControlMap, control_bounds
+from vifs_sym.controls import ControlMap, control_bounds, control_layout
 from vifs_sym.generator import CommandedModel
 from vifs_sym.integrators import _bind_buffer, compile_function, explicit_rk_step
 
@@ -136,10 +141,11 @@ class WingbeatPrediction:
         return self._val(X, V, VP)[0].copy()
 
     def jacobians(self, X, V, VP):
-        """(Jx (n, nx, nx), Jv (n, nx, na), Jp (n, nx, na)) at the jacobian_nodes rows given."""
+        """(Jx (n, nx, nx), Jv (n, nx, na), Jp (n, nx, na)) at the n <= jacobian_nodes rows
+        given (fewer rows are repeated into the mapped call's)."""
         _, J = self._jac(X, V, VP)
         n, nx, na = X.shape[0], self.nx, self.na
-        J = J.reshape(n, nx + 2 * na, nx).transpose(0, 2, 1)
+        J = J.reshape(self.jacobian_nodes, nx + 2 * na, nx)[:n].transpose(0, 2, 1)
         return J[:, :, :nx].copy(), J[:, :, nx:nx + na].copy(), J[:, :, nx + na:].copy()
 
 
@@ -244,13 +250,14 @@ class NonlinearMPC(Controller):
 
     def __init__(self, design: DesignModel, horizon: int = 5, prediction: str = "wingbeat",
                  weights: Weights | None = None, position: bool = True,
-                 input_weight: float = 3.0, plan=None, torque_steps: int = 2,
+                 input_weight: float = 3.0, plan=None, torque_steps: int = 5,
                  torque_phases: int = 32, torque_margin: float = 0.95,
-                 torque_window: float = 0.5, torque_target: float | None = 0.98,
-                 max_torque_rounds: int = 3, slack_weight: float = 1e4,
+                 torque_window: float = 1.0, torque_target: float | None = 0.98,
+                 max_torque_rounds: int = 5, slack_weight: float = 1e6,
                  qp_solver: str = "hpipm", qp_options: dict | None = None,
                  compiled: bool = True, n_phase: int = 16, correct: bool = True,
                  averaged_steps: int = 4, jacobian_nodes: int | None = None,
+                 max_rotation_timing: float = np.radians(20.0), max_step: float = 3.0,
                  predictor=None):
         if horizon < 1:
             raise ValueError(f"horizon = {horizon}; expected >= 1 wingbeat")
@@ -300,15 +307,32 @@ class NonlinearMPC(Controller):
         # the torque rows (as LinearMPC keeps them) and their linearisation along the nodes
         tq = design.torque
         self.n_t = min(torque_steps, N)
-        keep = [r for r in _phase_rows(tq.n_phase, torque_phases)
+        # every row, on both sides: away from hover (a maneuver, a large start) the peak
+        # moves to phases and signs where the hover torque is small (LinearMPC's window of
+        # the hover's side let the flown torque reach 12-20 uN m here)
+        rows = [r for r in _phase_rows(tq.n_phase, torque_phases)
                 if abs(tq.u0[r]) >= (1 - torque_window) * tq.limit]
-        self.keep, self.sign = keep, np.sign(tq.u0[keep])
+        keep = rows + rows
+        self.keep, self.sign = keep, np.r_[np.ones(len(rows)), -np.ones(len(rows))]
         vs_, vps = ca.SX.sym("v", na), ca.SX.sym("vp", na)
         u = tq.exact(vs_, vps)[keep]
         self._torque = ca.Function("nmpc_torque", [vs_, vps],
                                    [u, ca.jacobian(u, vs_), ca.jacobian(u, vps)])
         self._torque_n = self._torque.map(self.n_t) if self.n_t else None
         self.lo, self.hi = control_bounds(design.insect)
+        # the rotation timing within max_rotation_timing of the orbit's, as the planner bounds
+        # it: the axis moves the mean wrench little per radian, and an unbounded QP took it to
+        # -2 rad from a 10 deg start, where its linearisation was long gone
+        lay = control_layout()
+        for w in ("left", "right"):
+            i = lay.index(f"rotation_phase_{w}")
+            self.lo[i] = max(self.lo[i], design.z_orbit[i] - max_rotation_timing)
+            self.hi[i] = min(self.hi[i], design.z_orbit[i] + max_rotation_timing)
+        # a trust region of each later command's change per iteration, in axis scales: the
+        # linearisation of a full Gauss-Newton step of 20 deg of amplitude over 5 wingbeats
+        # was off by hundreds of rad/s of roll rate at the horizon's end. Not on the first
+        # command: a bad guess there kept it out of the torque limit's reach (12 uN m)
+        self.max_step = max_step
         self.smax = design.insect.limits.stroke_max
         self.reach_rows, self.reach_0 = _stroke_reach_rows(design.z_orbit, design.mixer)
         self._build_qp(qp_options or {})
@@ -366,7 +390,7 @@ class NonlinearMPC(Controller):
             Hd[xo[j]:xo[j] + ns, xo[j]:xo[j] + ns] = 2 * Qs
             Hd[uo[j]:uo[j] + na, uo[j]:uo[j] + na] = 2 * Rs
             if j < n_t:
-                Hd[uo[j] + na, uo[j] + na] = 2.0 / self.slack_weight
+                Hd[uo[j] + na, uo[j] + na] = 2.0 * self.slack_weight
         Hd[xo[N]:, xo[N]:] = 2 * Ps
         Hd = 0.5 * (Hd + Hd.T)
         self._H = H = ca.sparsify(ca.DM(Hd))
@@ -419,15 +443,14 @@ class NonlinearMPC(Controller):
         return v
 
     def _rollout(self, xi0, r, v_ref):
-        """The trajectory of the predictor from xi0 under the LQR's tracking law v = v_ref -
-        K (xi - r): a cold start without defects (N sequential map evaluations, once)."""
+        """The predictor's trajectory from xi0 under the reference's commands: a cold start
+        without defects (N sequential map evaluations, once), its commands where the
+        reference's are. (The LQR's tracking law instead started a 10 deg start at 20 deg of
+        amplitude, out of the trust region's reach of the torque limit.)"""
         N, nx = self.N, self.nx
-        Xb, Vb = np.zeros((N + 1, self.ns)), np.zeros((N, self.na))
+        Xb, Vb = np.zeros((N + 1, self.ns)), np.array(v_ref, float).copy()
         Xb[0] = xi0
-        lq = self.lqr
-        li = [self.xi_names.index(n) for n in lq.states]
         for j in range(N):
-            Vb[j] = v_ref[j] - lq.K @ (Xb[j] - r[j])[li]
             rows = np.repeat(Xb[j:j + 1], N, axis=0)
             vv = np.repeat(Vb[j:j + 1], N, axis=0)
             Xb[j + 1, :nx] = self.predictor.values(rows[:, :nx], vv, rows[:, nx:])[0]
@@ -504,13 +527,15 @@ class NonlinearMPC(Controller):
                 rows = slice(cj + 12, cj + 12 + len(self.keep))
                 A[rows, xj + nx:xj + ns] = sg * Tp[j] * Dp[None, :]
                 A[rows, uj:uj + na] = sg * Tv[j] * Dv[None, :]
-                A[rows, uj + na] = -1.0 / self.slack_weight
+                A[rows, uj + na] = -1.0
                 lba[rows] = -np.inf
                 uba[rows] = self.torque_margin - self.sign * Tu[j] / lim
-                g[uj + na] = 1.0
+                g[uj + na] = self.slack_weight
                 lbx[uj + na] = 0.0
             g[xj:xj + ns] = Qs_g[j]
             g[uj:uj + na] = Rs_g[j]
+            if j:  # the first command is free: its exact torque is checked below
+                lbx[uj:uj + na], ubx[uj:uj + na] = -self.max_step, self.max_step
         g[self.xo[N]:] = 2 * Ds * ((Xb[N] - r[N]) @ self.P)
         lbx[:ns] = ubx[:ns] = 0.0  # xi_0 is the estimate: the linearisation point itself
         a = ca.DM(self.A_sp, A[self._a_rows, self._a_cols])
@@ -551,7 +576,7 @@ class NonlinearMPC(Controller):
         for j in range(N):
             self.v_bar[j] += Dv * w[self.uo[j]:self.uo[j] + na]
         self._w = None  # an interior-point method gains little from a primal guess
-        slack = [w[self.uo[j] + na] / self.slack_weight * lim for j in range(self.n_t)]
+        slack = [w[self.uo[j] + na] * lim for j in range(self.n_t)]
         self.stats.append({
             "wall_s": time.perf_counter() - t_start, "model_s": t_model,
             "qp_s": solve_wall, "iterations": iterations, "torque_rounds": rounds,

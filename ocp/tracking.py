@@ -120,22 +120,59 @@ def _rz(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+PROJECTIONS = ("acceleration", "parameters")
+
+
+def _acceleration_projection(averaged, x_plan, z_plan, z_hover, M, v0, scale,
+                             iterations: int = 10) -> np.ndarray:
+    """v_k with the averaged model's body accelerations at (x_k, z_hover + M v_k) those of the
+    plan's (x_k, z_k), in the least-squares sense (scaled: linear / g, angular / (g / L)):
+    Gauss-Newton from the parameters' projection v0."""
+    import casadi as ca
+
+    xs, zs = ca.SX.sym("x", BODY.size), ca.SX.sym("z", len(CONTROLS))
+    rows = BODY.indices("velocity") + BODY.indices("angular_velocity")
+    a = averaged.dynamics(xs, zs, averaged.p0, 0)[rows] * ca.DM(scale)
+    fn = ca.Function("plan_accelerations", [xs, zs], [a, ca.jacobian(a, zs) @ ca.DM(M)])
+    out = v0.copy()
+    for k in range(len(z_plan)):
+        target = fn(x_plan[k], z_plan[k])[0].full().ravel()
+        for _ in range(iterations):
+            ak, Jk = (m.full() for m in fn(x_plan[k], z_hover + M @ out[k]))
+            step = np.linalg.lstsq(Jk, target - ak.ravel(), rcond=None)[0]
+            out[k] += step
+            if np.max(np.abs(step)) < 1e-10:
+                break
+    return out
+
+
 def plan_reference(design: DesignModel, x_plan, z_plan, x_trim, z_hover, averaged=None,
-                   kind: str = "plan") -> Plan:
+                   kind: str = "plan", projection: str = "acceleration") -> Plan:
     """The Plan of a planned maneuver (module docstring): x_plan (n+1, 12) body states and
     z_plan (n, 8) control parameters of the averaged model from the trim (x_trim, its hover
     control parameters z_hover). averaged: the planner's AveragedModel (input z), to say what
-    the projection onto the axes loses in acceleration (None: in rad only)."""
+    the projection onto the axes loses in acceleration (None: in rad only, and the parameters'
+    projection). projection: "acceleration" (with averaged given), the axes whose averaged
+    body accelerations at the planned states are the plan's; "parameters", the least-squares
+    projection of z_plan - z_hover onto the axes."""
+    if projection not in PROJECTIONS:
+        raise ValueError(f"projection = {projection!r}; expected one of {PROJECTIONS}")
     x_plan, z_plan = np.asarray(x_plan, float), np.asarray(z_plan, float)
     x_trim, z_hover = np.asarray(x_trim, float), np.asarray(z_hover, float)
     n = z_plan.shape[0]
     M = design.mixer
     v = np.linalg.lstsq(M, (z_plan - z_hover).T, rcond=None)[0].T  # (n, 6)
+    g, L = design.insect.environment.gravity, design.insect.wing.length
+    if projection == "acceleration" and averaged is not None and n:
+        v = _acceleration_projection(averaged, x_plan, z_plan, z_hover, M, v,
+                                     np.r_[np.full(3, 1 / g), np.full(3, L / g)])
     kept = z_hover + v @ M.T
     residual = z_plan - kept
     lost = {"max_rad": {c: float(np.abs(residual[:, i]).max()) for i, c in enumerate(CONTROLS)
                         if np.abs(residual[:, i]).max() > 1e-12},
-            "definition": "z_plan - (z_hover + M v_ref): what the 6 axes cannot command"}
+            "projection": projection if averaged is not None else "parameters",
+            "definition": "z_plan - (z_hover + M v_ref): the plan's parameters the 6 axes' "
+                          "reference does not reproduce"}
     if averaged is not None and n:
         xs = x_plan[:-1]
         full = np.array([averaged.dynamics(x, z, averaged.p0, 0).full().ravel()
@@ -144,11 +181,11 @@ def plan_reference(design: DesignModel, x_plan, z_plan, x_trim, z_hover, average
                          for x, z in zip(xs, kept, strict=True)])
         diff = full - proj
         lost["acceleration_max"] = {
-            "linear_m_s2": float(np.abs(BODY.get(diff.T, "velocity")).max()),
-            "angular_rad_s2": float(np.abs(BODY.get(diff.T, "angular_velocity")).max())}
+            "linear_m_s2": float(np.abs(BODY.get(diff, "velocity")).max()),
+            "angular_rad_s2": float(np.abs(BODY.get(diff, "angular_velocity")).max())}
         lost["acceleration_definition"] = ("the averaged model's body acceleration with the "
-                                           "plan's z minus with the projected z, at the planned "
-                                           "states (largest over the wingbeats)")
+                                           "plan's z minus with the reference's z, at the "
+                                           "planned states (largest over the wingbeats)")
     st = design.model.state
     x_orbit_body = st.get(design.x_orbit, BODY.names)
     delta = x_orbit_body - x_trim

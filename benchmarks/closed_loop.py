@@ -30,6 +30,13 @@ the summary included). Then, per wingbeat, where the time goes:
                 divergence check, the log); the plant's compute on the orbit too, since its
                 cost depends on the state (libm's sin, cos ... cost more for some arguments)
 
+  NMPC          ClosedLoop.fly with ocp.nmpc.NonlinearMPC (5-wingbeat horizon, HPIPM), for each
+                prediction model: the exact one-wingbeat map with exact Jacobians at the first
+                node only (the closed loop's default) and at all 5, and the averaged model's
+                sensitivities on the exact map's values; per wingbeat the whole step (median,
+                99th percentile) and its parts (the map and Jacobians, the QP), from the
+                controller's own timing, best of --rounds runs (--skip-nmpc leaves it out)
+
 The runs and the parts are timed in the same rounds, best of --rounds, each taking its turn in
 every round, so that a slow spell of the shared machine hits all of them alike and the ratios
 and shares compare times from the same spells.
@@ -260,6 +267,7 @@ def bench_feedback(ins, feedback: str, args) -> dict:
     step = last["mpc"].log.controller_time
     py, cc = last["lqr_python"], last["lqr_compiled"]
     return {
+        "_design": d,  # for the NMPC's loops (taken out before the result is printed)
         "feedback": feedback, "wingbeats": n, "simulated_s": simulated,
         "states": plant.nx, "design_states": len(d.states),
         "filter_states": None if lqr.filter is None else len(lqr.filter.states),
@@ -292,6 +300,42 @@ def bench_feedback(ins, feedback: str, args) -> dict:
     }
 
 
+NMPC_VARIANTS = {"wingbeat, Jacobians at node 0": {"nmpc_prediction": "wingbeat",
+                                                  "nmpc_jacobian_nodes": 1},
+                 "wingbeat, Jacobians at all 5": {"nmpc_prediction": "wingbeat",
+                                                  "nmpc_jacobian_nodes": None},
+                 "averaged (corrected)": {"nmpc_prediction": "averaged"}}
+
+
+def bench_nmpc(ins, feedback: str, args, design) -> dict:
+    """Per-wingbeat NMPC time for each prediction model, the best of args.rounds flights (by
+    median step), on the loop's design; the linear MPC's figures are in the same report."""
+    out = {}
+    for label, opts in NMPC_VARIANTS.items():
+        loop = ClosedLoop(ins, Scenario(controller="nmpc", feedback=feedback,
+                                        duration=args.seconds,
+                                        steps_per_beat=args.steps_per_beat, **opts),
+                          design=design)
+        loop.fly()  # compiles or loads the prediction's libraries, warms the caches
+        best = None
+        for _ in range(args.rounds):
+            r = loop.fly()
+            step = r.log.controller_time
+            if best is None or np.median(step) < np.median(best.log.controller_time):
+                best = r
+        st = best.log.solver
+        step = best.log.controller_time
+        out[label] = {
+            "step_median_ms": float(np.median(step)) * 1e3,
+            "step_p99_ms": float(np.percentile(step, 99)) * 1e3,
+            "model_median_ms": float(np.median([x["model_s"] for x in st])) * 1e3,
+            "qp_median_ms": float(np.median([x["qp_s"] for x in st])) * 1e3,
+            "qp_iterations_median": float(np.median([x["iterations"] for x in st])),
+            "recovery_time_s": best.summary["recovery_time_s"],
+            "peak_torque_uNm": best.summary["peak_torque_commanded_Nm"] * 1e6}
+    return out
+
+
 def run(args) -> dict:
     t_start = time.perf_counter()
     ins = vs.Insect.preset(args.species)
@@ -303,6 +347,11 @@ def run(args) -> dict:
         "threads": 1}, "feedback": {}}
     for fb in args.feedback:
         out["feedback"][fb] = bench_feedback(ins, fb, args)
+        if not args.skip_nmpc:
+            log(f"[{fb}] the NMPC, {len(NMPC_VARIANTS)} prediction models ...")
+            out["feedback"][fb]["nmpc"] = bench_nmpc(ins, fb, args,
+                                                     out["feedback"][fb].pop("_design"))
+        out["feedback"][fb].pop("_design", None)
     reached = {}
     for fb, r in out["feedback"].items():
         reached[fb] = {"lqr_compiled_vs_open_loop": r["speed_vs_open_loop"]["lqr_compiled"],
@@ -382,6 +431,18 @@ def report(r: dict) -> str:
                      f"the plant's compute on the orbit {p['plant_on_orbit']:.0f} us, along the "
                      f"closed-loop run {p['plant_along_run'] / p['plant_on_orbit']:.2f}x that "
                      "(its cost depends on the state)")
+        if "nmpc" in f:
+            lines.append(f"NMPC (HPIPM, 5-wingbeat horizon) per wingbeat, next to the linear "
+                         f"MPC's step median {m['step_median_ms']:.3f} ms, p99 "
+                         f"{m['step_p99_ms']:.3f} ms:")
+            for label, q in f["nmpc"].items():
+                rt = q["recovery_time_s"]
+                lines.append(
+                    f"  {label:30s} step median {q['step_median_ms']:.2f} ms, p99 "
+                    f"{q['step_p99_ms']:.2f} ms (map and Jacobians {q['model_median_ms']:.2f}, "
+                    f"QP {q['qp_median_ms']:.2f} ms, {q['qp_iterations_median']:.0f} "
+                    f"iterations); recovered in {'-' if rt is None else f'{rt * 1e3:.0f} ms'},"
+                    f" peak {q['peak_torque_uNm']:.2f} uN m")
         rd = f["compiled_vs_python_max_relative_difference"]
         rt = f["recovery_time_s"]
         lines.append(f"the compiled and Python LQR runs agree to {rd['x']:.1e} (states) and "
@@ -407,6 +468,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps-per-beat", type=int, default=40)
     ap.add_argument("--species", default="blowfly_mfi")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON only")
+    ap.add_argument("--skip-nmpc", action="store_true", help="leave the NMPC out")
     args = ap.parse_args(argv)
     args.feedback = [x.strip() for x in args.feedback.split(",") if x.strip()]
     if not args.feedback or any(x not in FEEDBACKS for x in args.feedback):

@@ -26,14 +26,14 @@ constraint is active the QP is the LQR's problem over the horizon: with the term
 first command is the LQR's (tests/test_nmpc.py checks it).
 
 The torque limit: the generator's commanded torque at the torque model's phases
-(ocp.design.TorqueModel.exact at its phases, both signs), linearised at each shooting node of
+(ocp.design.TorqueModel.exact, LinearMPC's rows), linearised at each shooting node of
 the whole horizon, softened by an exact-penalty slack (rho = 1e6 per unit of the limit), and,
 as LinearMPC does, the first command's exact torque is checked after the QP; over
 torque_target x limit the QP is solved again with the torque rows' bound lowered by the excess
 (at most max_torque_rounds solves). Each of these was measured necessary from a 10 + 10 deg
-truth start (tests/test_nmpc.py): with LinearMPC's choices (2 wingbeats of rows, the hover's
-side, rho = 1e4 in its units) the flown torque reached 12-24 uN m: the slack's price was below
-the tracking cost's multipliers, and a command inside the limit left the next one outside.
+truth start (tests/test_nmpc.py): with LinearMPC's 2 wingbeats of rows and its price (1e4) the
+flown torque reached 12-24 uN m: the slack's price was below the tracking cost's multipliers,
+and a command inside the limit left the next one outside.
 Later commands are also held in a trust region of max_step axis scales around the shifted
 guess, and the rotation timing within max_rotation_timing of the orbit's (as the planner).
 
@@ -252,7 +252,7 @@ class NonlinearMPC(Controller):
                  weights: Weights | None = None, position: bool = True,
                  input_weight: float = 3.0, plan=None, torque_steps: int = 5,
                  torque_phases: int = 32, torque_margin: float = 0.95,
-                 torque_window: float = 1.0, torque_target: float | None = 0.98,
+                 torque_window: float = 0.5, torque_target: float | None = 0.98,
                  max_torque_rounds: int = 5, slack_weight: float = 1e6,
                  qp_solver: str = "hpipm", qp_options: dict | None = None,
                  compiled: bool = True, n_phase: int = 16, correct: bool = True,
@@ -307,13 +307,12 @@ class NonlinearMPC(Controller):
         # the torque rows (as LinearMPC keeps them) and their linearisation along the nodes
         tq = design.torque
         self.n_t = min(torque_steps, N)
-        # every row, on both sides: away from hover (a maneuver, a large start) the peak
-        # moves to phases and signs where the hover torque is small (LinearMPC's window of
-        # the hover's side let the flown torque reach 12-20 uN m here)
-        rows = [r for r in _phase_rows(tq.n_phase, torque_phases)
+        # LinearMPC's rows: on the side, and at the phases, where the hover torque is within
+        # torque_window of the limit (both signs at every phase made the QP 4x larger and
+        # held the limit no better: the flown peak is checked exactly below)
+        keep = [r for r in _phase_rows(tq.n_phase, torque_phases)
                 if abs(tq.u0[r]) >= (1 - torque_window) * tq.limit]
-        keep = rows + rows
-        self.keep, self.sign = keep, np.r_[np.ones(len(rows)), -np.ones(len(rows))]
+        self.keep, self.sign = keep, np.sign(tq.u0[keep])
         vs_, vps = ca.SX.sym("v", na), ca.SX.sym("vp", na)
         u = tq.exact(vs_, vps)[keep]
         self._torque = ca.Function("nmpc_torque", [vs_, vps],
@@ -333,6 +332,7 @@ class NonlinearMPC(Controller):
         # was off by hundreds of rad/s of roll rate at the horizon's end. Not on the first
         # command: a bad guess there kept it out of the torque limit's reach (12 uN m)
         self.max_step = max_step
+        self._mixer_pinv = np.linalg.pinv(design.mixer)
         self.smax = design.insect.limits.stroke_max
         self.reach_rows, self.reach_0 = _stroke_reach_rows(design.z_orbit, design.mixer)
         self._build_qp(qp_options or {})
@@ -404,6 +404,8 @@ class NonlinearMPC(Controller):
                           "res_m_max": 1e-7, **options}}
         self.solver = ca.conic("nmpc_qp", "hpipm", {"h": H.sparsity(), "a": self.A_sp}, opts)
         self.qp_options = opts
+        # (a FunctionBuffer of the conic, which would save the DM conversions, made HPIPM
+        # fail on QPs the ordinary call solves in 8 iterations: not used)
 
     # --- the real-time iteration ------------------------------------------------------------
 
@@ -413,7 +415,6 @@ class NonlinearMPC(Controller):
         self.xi_bar = None
         self.v_bar = None
         self._J = None
-        self._w = None
         self.stats: list[dict] = []
 
     def reference(self, k: int):
@@ -441,6 +442,15 @@ class NonlinearMPC(Controller):
         for _ in range(iterations - 1):
             v = self.iterate(xi0, shift=False)
         return v
+
+    def _inside(self, V: np.ndarray) -> np.ndarray:
+        """Commands V (rows) moved into the control parameters' ranges and the stroke reach,
+        as DesignModel.feasible_command does, with this controller's rotation-timing bound."""
+        d = self.design
+        Z = np.clip(d.z_orbit + V @ d.mixer.T, self.lo, self.hi)
+        for a, o in d._limits[2]:
+            Z[:, a] = np.minimum(Z[:, a], 2 * (self.smax - np.abs(Z[:, o])))
+        return (Z - d.z_orbit) @ self._mixer_pinv.T
 
     def _rollout(self, xi0, r, v_ref):
         """The predictor's trajectory from xi0 under the reference's commands: a cold start
@@ -473,6 +483,10 @@ class NonlinearMPC(Controller):
             # shifted with their nodes (exact where they were taken; the last one repeated)
             self._J = [np.concatenate([J[1:], J[-1:]]) for J in self._J]
         self.xi_bar[0] = xi0
+        # the guess's commands into the ranges: the trust region is centred on them, and a
+        # guess outside the rotation-timing bound by more than its radius made the QP
+        # infeasible (a 5 + 5 deg start, HPIPM's minimum step)
+        self.v_bar[:] = self._inside(self.v_bar)
         Xb, Vb = self.xi_bar, self.v_bar
         X, VP = Xb[:N, :nx], Xb[:N, nx:]
         t0 = time.perf_counter()
@@ -538,7 +552,7 @@ class NonlinearMPC(Controller):
                 lbx[uj:uj + na], ubx[uj:uj + na] = -self.max_step, self.max_step
         g[self.xo[N]:] = 2 * Ds * ((Xb[N] - r[N]) @ self.P)
         lbx[:ns] = ubx[:ns] = 0.0  # xi_0 is the estimate: the linearisation point itself
-        a = ca.DM(self.A_sp, A[self._a_rows, self._a_cols])
+        a_dm = ca.DM(self.A_sp, A[self._a_rows, self._a_cols])
         torque_rows = [np.arange(self.co[j] + 12, self.co[j] + 12 + len(self.keep))
                        for j in range(self.n_t)]
         margin, solve_wall, iterations = self.torque_margin, 0.0, 0
@@ -546,11 +560,8 @@ class NonlinearMPC(Controller):
         exact = None
         for rounds in range(1, self.max_torque_rounds + 1):
             t0 = time.perf_counter()
-            args = {"h": self._H, "g": g, "a": a, "lba": lba, "uba": uba, "lbx": lbx,
-                    "ubx": ubx}
-            if self._w is not None:
-                args["x0"] = self._w
-            sol = self.solver(**args)
+            sol = self.solver(h=self._H, g=g, a=a_dm, lba=lba, uba=uba, lbx=lbx,
+                              ubx=ubx)
             solve_wall += time.perf_counter() - t0
             qs = self.solver.stats()
             iterations += int(qs.get("iter_count", 0))
@@ -575,7 +586,6 @@ class NonlinearMPC(Controller):
             self.xi_bar[j] += Ds * w[self.xo[j]:self.xo[j] + ns]
         for j in range(N):
             self.v_bar[j] += Dv * w[self.uo[j]:self.uo[j] + na]
-        self._w = None  # an interior-point method gains little from a primal guess
         slack = [w[self.uo[j] + na] * lim for j in range(self.n_t)]
         self.stats.append({
             "wall_s": time.perf_counter() - t_start, "model_s": t_model,

@@ -378,6 +378,23 @@ class NonlinearMPC(Controller):
                 mask[np.ix_(c + 12 + np.arange(nk), prev)] = True
                 mask[c + 12:c + 12 + nk, u:u + na] = True
                 mask[c + 12:c + 12 + nk, u + na] = True  # slack
+        # the constant part of A and of the variable bounds
+        A0 = np.zeros((self.n_con, self.n_var))
+        lbx0, ubx0 = np.full(self.n_var, -np.inf), np.full(self.n_var, np.inf)
+        Dv, Dp = self.Dv, self.Ds[nx:]
+        for j in range(N):
+            g, u, xn, c = go[j], uo[j], xo[j + 1], co[j]
+            A0[g + nx + np.arange(na), u + np.arange(na)] = Dv / Dp  # previous <- v_j
+            A0[g + np.arange(ns), xn + np.arange(ns)] = -1.0
+            A0[c:c + 8, u:u + na] = self.design.mixer * Dv[None, :]
+            A0[c + 8:c + 12, u:u + na] = self.reach_rows * Dv[None, :]
+            if j < n_t:
+                A0[c + 12:c + 12 + nk, u + na] = -1.0
+                lbx0[u + na] = 0.0  # the slack
+            if j:  # a trust region on later commands; the first's torque is checked exactly
+                lbx0[u:u + na], ubx0[u:u + na] = -self.max_step, self.max_step
+        lbx0[:ns] = ubx0[:ns] = 0.0  # xi_0 is the estimate: the linearisation point itself
+        self._A0, self._lbx0, self._ubx0 = A0, lbx0, ubx0
         r, c = np.nonzero(mask.T)  # column-major: CasADi's nonzero order
         self._a_rows, self._a_cols = c, r
         self.A_sp = ca.Sparsity.triplet(self.n_con, self.n_var, c.tolist(), r.tolist())
@@ -506,13 +523,11 @@ class NonlinearMPC(Controller):
         Ds, Dv = self.Ds, self.Dv
         Dx, Dp = Ds[:nx], Ds[nx:]
         defects = np.c_[F, Vb] - Xb[1:]  # of the linearisation trajectory
-        A = np.zeros((self.n_con, self.n_var))
+        # the constant blocks (identities, ranges, reach, slack columns, bounds) are set once
+        A, lbx, ubx = self._A0.copy(), self._lbx0.copy(), self._ubx0.copy()
         lba, uba = np.zeros(self.n_con), np.zeros(self.n_con)
         g = np.zeros(self.n_var)
-        lbx, ubx = np.full(self.n_var, -np.inf), np.full(self.n_var, np.inf)
         z_bar = self.design.z_orbit + Vb @ self.design.mixer.T
-        Ms = self.design.mixer * Dv[None, :]
-        Rr = self.reach_rows * Dv[None, :]
         reach = self.reach_0 + Vb @ self.reach_rows.T
         Qs_g = 2 * Ds * ((Xb - r) @ self.Q)  # gradients (rows: nodes)
         Rs_g = 2 * Dv * ((Vb - v_ref) @ self.R)
@@ -525,33 +540,24 @@ class NonlinearMPC(Controller):
             Tv = np.asarray(Tv).reshape(nk, self.n_t, na).transpose(1, 0, 2)
             Tp = np.asarray(Tp).reshape(nk, self.n_t, na).transpose(1, 0, 2)
         for j in range(N):
-            gj, xj, uj, xn, cj = self.go[j], self.xo[j], self.uo[j], self.xo[j + 1], self.co[j]
+            gj, xj, uj, cj = self.go[j], self.xo[j], self.uo[j], self.co[j]
             A[gj:gj + nx, xj:xj + nx] = Jx[j] * Dx[None, :] / Dx[:, None]
             A[gj:gj + nx, xj + nx:xj + ns] = Jp[j] * Dp[None, :] / Dx[:, None]
             A[gj:gj + nx, uj:uj + na] = Jv[j] * Dv[None, :] / Dx[:, None]
-            A[gj + nx + np.arange(na), uj + np.arange(na)] = Dv / Dp
-            A[gj + np.arange(ns), xn + np.arange(ns)] = -1.0
             lba[gj:gj + ns] = uba[gj:gj + ns] = -defects[j] / Ds
-            A[cj:cj + 8, uj:uj + na] = Ms
             lba[cj:cj + 8], uba[cj:cj + 8] = self.lo - z_bar[j], self.hi - z_bar[j]
-            A[cj + 8:cj + 12, uj:uj + na] = Rr
             lba[cj + 8:cj + 12], uba[cj + 8:cj + 12] = -np.inf, self.smax - reach[j]
             if j < self.n_t:
                 sg = self.sign[:, None] / lim
                 rows = slice(cj + 12, cj + 12 + len(self.keep))
                 A[rows, xj + nx:xj + ns] = sg * Tp[j] * Dp[None, :]
                 A[rows, uj:uj + na] = sg * Tv[j] * Dv[None, :]
-                A[rows, uj + na] = -1.0
                 lba[rows] = -np.inf
                 uba[rows] = self.torque_margin - self.sign * Tu[j] / lim
                 g[uj + na] = self.slack_weight
-                lbx[uj + na] = 0.0
             g[xj:xj + ns] = Qs_g[j]
             g[uj:uj + na] = Rs_g[j]
-            if j:  # the first command is free: its exact torque is checked below
-                lbx[uj:uj + na], ubx[uj:uj + na] = -self.max_step, self.max_step
         g[self.xo[N]:] = 2 * Ds * ((Xb[N] - r[N]) @ self.P)
-        lbx[:ns] = ubx[:ns] = 0.0  # xi_0 is the estimate: the linearisation point itself
         a_dm = ca.DM(self.A_sp, A[self._a_rows, self._a_cols])
         torque_rows = [np.arange(self.co[j] + 12, self.co[j] + 12 + len(self.keep))
                        for j in range(self.n_t)]

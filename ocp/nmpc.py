@@ -315,9 +315,15 @@ class NonlinearMPC(Controller):
         self.keep, self.sign = keep, np.sign(tq.u0[keep])
         vs_, vps = ca.SX.sym("v", na), ca.SX.sym("vp", na)
         u = tq.exact(vs_, vps)[keep]
-        self._torque = ca.Function("nmpc_torque", [vs_, vps],
-                                   [u, ca.jacobian(u, vs_), ca.jacobian(u, vps)])
-        self._torque_n = self._torque.map(self.n_t) if self.n_t else None
+        # compiled and called through buffers: in CasADi's virtual machine the torque rows'
+        # Jacobians and the exact check took ~1.5 ms a wingbeat
+        torque = ca.Function(f"nmpc_torque_{design.insect.name}_{len(keep)}", [vs_, vps],
+                             [u, ca.densify(ca.jacobian(u, vs_)),
+                              ca.densify(ca.jacobian(u, vps))])
+        self._torque_n = _Mapped(torque.map(self.n_t), compiled) if self.n_t else None
+        peak = ca.Function(f"nmpc_torque_peak_{design.insect.name}", [vs_, vps],
+                           [ca.mmax(ca.fabs(tq.exact(vs_, vps)))])
+        self._peak = _Mapped(peak, compiled)
         self.lo, self.hi = control_bounds(design.insect)
         # the rotation timing within max_rotation_timing of the orbit's, as the planner bounds
         # it: the axis moves the mean wrench little per radian, and an unbounded QP took it to
@@ -533,12 +539,11 @@ class NonlinearMPC(Controller):
         Rs_g = 2 * Dv * ((Vb - v_ref) @ self.R)
         lim = self.design.torque.limit
         if self.n_t:
-            Tu, Tv, Tp = self._torque_n(Vb[:self.n_t].T, VP[:self.n_t].T)
-            Tu = np.asarray(Tu).T
+            Tu, Tv, Tp = self._torque_n(Vb[:self.n_t], VP[:self.n_t])
             nk = len(self.keep)
-            # the mapped Jacobians side by side: (nk, n_t na) -> (n_t, nk, na)
-            Tv = np.asarray(Tv).reshape(nk, self.n_t, na).transpose(1, 0, 2)
-            Tp = np.asarray(Tp).reshape(nk, self.n_t, na).transpose(1, 0, 2)
+            # the mapped Jacobians side by side, column-major: (n_t na, nk) -> (n_t, nk, na)
+            Tv = Tv.reshape(self.n_t, na, nk).transpose(0, 2, 1)
+            Tp = Tp.reshape(self.n_t, na, nk).transpose(0, 2, 1)
         for j in range(N):
             gj, xj, uj, cj = self.go[j], self.xo[j], self.uo[j], self.co[j]
             A[gj:gj + nx, xj:xj + nx] = Jx[j] * Dx[None, :] / Dx[:, None]
@@ -562,7 +567,6 @@ class NonlinearMPC(Controller):
         torque_rows = [np.arange(self.co[j] + 12, self.co[j] + 12 + len(self.keep))
                        for j in range(self.n_t)]
         margin, solve_wall, iterations = self.torque_margin, 0.0, 0
-        tq = self.design.torque
         exact = None
         for rounds in range(1, self.max_torque_rounds + 1):
             t0 = time.perf_counter()
@@ -580,7 +584,7 @@ class NonlinearMPC(Controller):
             v0 = Vb[0] + dv0
             if self.torque_target is None or not self.n_t:
                 break
-            exact = float(np.abs(tq.exact(v0, Xb[0, nx:]).full()).max())
+            exact = float(self._peak(v0, Xb[0, nx:])[0][0, 0])
             excess = exact / lim - self.torque_target
             if excess <= 0 or rounds == self.max_torque_rounds:
                 break

@@ -1,0 +1,141 @@
+"""Tracking a planned maneuver in the closed loop: NMPC (both prediction models) against the
+LQR with the plan's feedforward (docs/control.md, "Nonlinear MPC").
+
+    python -m analysis.tracking_study [--feedback truth,mocap,onboard] [--duration 0.45]
+                                      [--cases climb:5:10,climb:5:30,hop:3:30,yaw:10:30]
+                                      [--json out.json]
+
+Each case KIND:SIZE:BEATS is planned by ocp.maneuver.ManeuverProblem (the averaged model from
+the hover trim, minimum effort in BEATS wingbeats; SIZE in mm, deg for yaw), turned into the
+loop's reference (ocp.tracking.plan_reference, the acceleration-matching projection onto the
+axes) and flown from hover for --duration s (the plan, then hover at its end state) by each
+controller, with each feedback. Printed per flight: the tracking error against the plan at the
+wingbeat boundaries (position RMS and max, attitude RMS and max), what was flown against what
+was planned, the peak commanded torque against the limit and the time saturated, the
+controller's time per wingbeat (median, 99th percentile; on a shared machine these vary by 2x
+with the load). One design model per feedback is shared by all its flights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+
+import vifs_sym as vs
+
+from .closed_loop import ClosedLoop, ManeuverSpec, Scenario
+
+CONTROLLERS = {"LQR + plan": {"controller": "lqr"},
+               "NMPC wingbeat": {"controller": "nmpc", "nmpc_prediction": "wingbeat"},
+               "NMPC averaged": {"controller": "nmpc", "nmpc_prediction": "averaged"}}
+
+
+def plan_file(insect, kind: str, size: float, beats: int, directory) -> str:
+    """The plan of one case written where a ManeuverSpec can read it (x, z_rad)."""
+    from ocp.maneuver import Maneuver, ManeuverProblem
+    from ocp.trim import hover_trim
+
+    from .io import write_json
+
+    trim = hover_trim(insect)
+    problem = ManeuverProblem(insect, trim.u, trim.x)
+    si = math.radians(size) if kind == "yaw" else size * 1e-3
+    res = problem.solve(Maneuver.standard(kind, insect, si), beats)
+    path = directory / f"plan_{kind}_{size:g}_{beats}.json"
+    write_json(path, {"result": {"maneuver": res.maneuver.to_dict(), "x": res.x.tolist(),
+                                 "z_rad": res.z.tolist()}})
+    return str(path)
+
+
+def fly_case(insect, plan: str, feedback: str, duration: float, design, controllers):
+    rows = {}
+    for label, opts in controllers.items():
+        sc = Scenario(feedback=feedback, duration=duration, start={},
+                      maneuver=ManeuverSpec(plan_file=plan), **opts)
+        loop = ClosedLoop(insect, sc, design=design)
+        design = loop.exact
+        r = loop.fly()
+        s = r.summary
+        tr = s["tracking"]
+        rows[label] = {
+            "diverged": s["diverged"],
+            "position_rms_mm": tr["position_rms_m"] * 1e3,
+            "position_max_mm": tr["position_max_m"] * 1e3,
+            "attitude_rms_deg": tr["attitude_rms_deg"], "attitude_max_deg": tr["attitude_max_deg"],
+            "flown": tr["flown_change"], "planned": tr["planned_change"],
+            "peak_torque_uNm": s["peak_torque_commanded_Nm"] * 1e6,
+            "torque_limit_uNm": s["torque_limit_Nm"] * 1e6,
+            "saturated_ms": s["saturated_time_s"] * 1e3,
+            "controller_median_ms": s["controller_median_s"] * 1e3,
+            "controller_p99_ms": s["controller_p99_s"] * 1e3,
+            "projection_lost": s["plan"]["projection_lost"]}
+    return rows, design
+
+
+def _change(c: dict) -> str:
+    parts = [f"{k[1]} {c[k] * 1e3:+.2f} mm" for k in ("dx_m", "dy_m", "dz_m")
+             if abs(c[k]) > 2e-4]
+    if abs(c["dyaw_rad"]) > math.radians(0.5):
+        parts.append(f"yaw {math.degrees(c['dyaw_rad']):+.1f} deg")
+    return ", ".join(parts) or "-"
+
+
+def report(results: dict) -> str:
+    lines = ["| case | feedback | controller | position RMS / max (mm) | attitude RMS / max "
+             "(deg) | flown (planned) | peak torque (uN m), saturated | controller median / "
+             "p99 (ms) |", "|---|---|---|---|---|---|---|---|"]
+    for case, by_fb in results.items():
+        for fb, rows in by_fb.items():
+            for label, r in rows.items():
+                lines.append(
+                    f"| {case} | {fb} | {label} | {r['position_rms_mm']:.2f} / "
+                    f"{r['position_max_mm']:.2f} | {r['attitude_rms_deg']:.2f} / "
+                    f"{r['attitude_max_deg']:.2f} | {_change(r['flown'])} "
+                    f"({_change(r['planned'])}) | {r['peak_torque_uNm']:.2f} of "
+                    f"{r['torque_limit_uNm']:g}, {r['saturated_ms']:.1f} ms | "
+                    f"{r['controller_median_ms']:.2f} / {r['controller_p99_ms']:.2f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    import tempfile
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--feedback", default="truth")
+    ap.add_argument("--duration", type=float, default=0.45)
+    ap.add_argument("--cases", default="climb:5:10,climb:5:30,hop:3:30,yaw:10:30")
+    ap.add_argument("--controllers", default=",".join(CONTROLLERS))
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    ins = vs.Insect.preset("blowfly_mfi")
+    controllers = {k: CONTROLLERS[k] for k in args.controllers.split(",")}
+    results, t0 = {}, time.perf_counter()
+    designs: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for case in args.cases.split(","):
+            kind, size, beats = case.split(":")
+            print(f"planning {case} ...", file=sys.stderr, flush=True)
+            plan = plan_file(ins, kind, float(size), int(beats), Path(tmp))
+            results[case] = {}
+            for fb in args.feedback.split(","):
+                print(f"  flying {case}, {fb} feedback ...", file=sys.stderr, flush=True)
+                rows, designs[fb] = fly_case(ins, plan, fb, args.duration, designs.get(fb),
+                                             controllers)
+                results[case][fb] = rows
+    print(report(results))
+    print(f"\n({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+    if args.json:
+        from .io import write_json
+
+        write_json(Path(args.json), {"cases": results, "duration_s": args.duration})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+__all__ = ["CONTROLLERS", "fly_case", "main", "plan_file", "report"]

@@ -176,3 +176,17 @@ def test_bad_options_are_refused_by_name(blowfly, design):
         Scenario(controller="nmpc", maneuver=ManeuverSpec(kind="loop")).check()
     with pytest.raises(ValueError, match="cannot be read as JSON"):
         load_plan(Path(__file__))
+
+
+def test_vifs_fly_refuses_bad_maneuver_options_in_one_line(capsys):
+    from analysis.cli import main
+
+    for argv, words in (
+            (["fly", "--controller", "mpc", "--maneuver", "climb"], "linear MPC"),
+            (["fly", "--controller", "nmpc", "--maneuver-beats", "10"], "need --maneuver"),
+            (["fly", "--controller", "nmpc", "--plan", "/nonexistent/plan.json"],
+             "is not a file"),
+            (["fly", "--controller", "nmpc", "--design", "averaged"], "nmpc_prediction")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err

@@ -693,8 +693,13 @@ _START_LIMITS = {"roll": 180.0, "pitch": 89.0, "yaw": 180.0, "x": 1000.0, "y": 1
                  "wy": 1000.0, "wz": 1000.0}
 
 
-def _start(text: str) -> dict[str, float]:
-    """--start roll=15,pitch=15,x=5 (deg, mm, cm/s, rad/s) -> deviations in SI."""
+_DEFAULT_START = "roll=15,pitch=15,x=5"
+
+
+def _start(text: str | None) -> dict[str, float]:
+    """--start roll=15,pitch=15,x=5 (deg, mm, cm/s, rad/s) -> deviations in SI; None: the
+    default start (a maneuver flight starts from hover instead, cmd_fly)."""
+    text = _DEFAULT_START if text is None else text
     known = {n: f"{u} from hover" for n, (_, u) in _START_UNITS.items()}
     kv = _key_values("--start", text, known)
     for k, v in kv.items():
@@ -793,14 +798,11 @@ def cmd_fly(args) -> int:
     ins = load_insect(args.species, args.set)
     out = _out_dir(args.out)
     maneuver = _fly_maneuver(args)
-    duration = args.duration if args.duration is not None else (
-        _FLY_MANEUVER_DURATION if maneuver is not None else 1.0)
-    _check_flight_size(ins, duration, Scenario.steps_per_beat)
+    _check_flight_size(ins, args.duration, Scenario.steps_per_beat)
     # a maneuver starts from hover unless told otherwise; a regulation flight from a tilt
-    start = args.start if args.start is not None else (
-        "" if maneuver is not None else "roll=15,pitch=15,x=5")
+    start = {} if maneuver is not None and args.start is None else _start(args.start)
     sc = Scenario(controller=args.controller, design=args.design, feedback=args.feedback,
-                  duration=duration, start=_start(start) if start else {}, seed=args.seed,
+                  duration=args.duration, start=start, seed=args.seed,
                   gust=None if args.gust is None else _gust(args.gust),
                   mismatch={} if args.mismatch is None else _mismatch(args.mismatch),
                   noise_scale=args.noise, maneuver=maneuver,
@@ -862,11 +864,6 @@ def cmd_fly(args) -> int:
         print(f"{PROG}: error: {r.diverged}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
-
-
-# a maneuver flight's default length: a 33 mm climb takes ~18 wingbeats, a 30 deg turn 30;
-# the rest is the hover at the end state
-_FLY_MANEUVER_DURATION = 0.4
 
 
 def _fly_maneuver(args):
@@ -1272,13 +1269,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--feedback", choices=["onboard", "mocap", "truth"], default="onboard",
                    help="onboard sensors only (default; position is not observed), with motion "
                         "capture of the position (0.1 mm, 2 ms latency), or the true state")
-    p.add_argument("--duration", type=_positive, default=None, metavar="S",
-                   help="simulated time in s (default 1; with a maneuver "
-                        f"{_FLY_MANEUVER_DURATION:g})")
+    p.add_argument("--duration", type=_positive, default=1.0, metavar="S",
+                   help="simulated time in s (default 1; with a maneuver, the plan and then "
+                        "hover at its end state)")
     p.add_argument("--start", default=None, metavar="K=V,...",
                    help="the disturbed start, as deviations from hover: roll, pitch, yaw in "
                         "deg, x, y, z in mm, vx, vy, vz in cm/s, wx, wy, wz in rad/s "
-                        "(default roll=15,pitch=15,x=5; hover with a maneuver)")
+                        f"(default {_DEFAULT_START}; hover with a maneuver)")
     p.add_argument("--gust", default=None, metavar="SPEED|K=V,...",
                    help="a 1 - cosine gust: its peak speed in m/s (sideways, from 0.1 s for "
                         "50 ms), or speed=..,direction=x|y|z,start=..,duration=..")

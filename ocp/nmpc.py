@@ -427,8 +427,9 @@ class NonlinearMPC(Controller):
                           "res_m_max": 1e-7, **options}}
         self.solver = ca.conic("nmpc_qp", "hpipm", {"h": H.sparsity(), "a": self.A_sp}, opts)
         self.qp_options = opts
-        # (a FunctionBuffer of the conic, which would save the DM conversions, made HPIPM
-        # fail on QPs the ordinary call solves in 8 iterations: not used)
+        # (a FunctionBuffer of the conic, which would save the DM conversions (~1 ms a call
+        # for A's ~7000 nonzeros), made HPIPM fail on QPs the ordinary call solves in 8
+        # iterations, and one of an MX Function around it crashed the process: not used)
 
     # --- the real-time iteration ------------------------------------------------------------
 

@@ -48,20 +48,21 @@ def _tracking_lines(s: dict) -> list[str]:
     change = ", ".join(f"{k[1:-2] if k != 'dyaw_rad' else 'yaw'} "
                        + (f"{math.degrees(fc[k]):+.1f}/{math.degrees(pc[k]):+.1f} deg"
                           if k == "dyaw_rad" else f"{fc[k] * 1e3:+.2f}/{pc[k] * 1e3:+.2f} mm")
-                       for k in pc if abs(pc[k]) > 1e-9 or abs(fc[k]) > 1e-4)
+                       for k in pc if abs(pc[k]) > 1e-9 or abs(fc[k]) > (
+                           math.radians(0.1) if k == "dyaw_rad" else 1e-4))
     out = [f"tracking      {plan['kind']} plan of {plan['n_beats']} wingbeats: position RMS "
            f"{t['position_rms_m'] * 1e3:.2f} mm, max {t['position_max_m'] * 1e3:.2f} mm; "
            f"attitude RMS {t['attitude_rms_deg']:.2f} deg, max {t['attitude_max_deg']:.2f} deg "
            "(against the plan, at the wingbeat boundaries)",
            f"              flown/planned: {change or 'no change'}"]
     if lost.get("max_rad"):
-        worst = max(lost["max_rad"].values())
+        name, worst = max(lost["max_rad"].items(), key=lambda kv: kv[1])
         acc = lost.get("acceleration_max", {})
-        out.append(f"              the 6 control axes cannot command up to "
-                   f"{math.degrees(worst):.1f} deg of the plan's collective angle of attack "
-                   f"and rotation timing" + (f" (worth up to {acc['linear_m_s2']:.2f} m/s2 "
-                                             f"and {acc['angular_rad_s2']:.2f} rad/s2)"
-                                             if acc else ""))
+        out.append(f"              the plan projected onto the 6 control axes "
+                   f"({lost.get('projection', 'parameters')}): its parameters off the plan's "
+                   f"by up to {math.degrees(worst):.2f} deg ({name})"
+                   + (f", its accelerations by up to {acc['linear_m_s2']:.3g} m/s2 and "
+                      f"{acc['angular_rad_s2']:.3g} rad/s2" if acc else ""))
     return out
 
 
@@ -72,7 +73,9 @@ def format_flight(r: FlightResult) -> str:
                       f"{k} {v * 1e3:+g} mm" if k in ("x", "y", "z") else f"{k} {v:+g}"
                       for k, v in sc.start.items()) or "on the orbit"
     lines = [
-        f"{r.insect}: closed-loop hover recovery, {sc.controller.upper()} designed on the "
+        f"{r.insect}: closed-loop "
+        + (f"tracking of a planned {s['plan']['kind']}" if "plan" in s else "hover recovery")
+        + f", {sc.controller.upper()} designed on the "
         f"{'one-wingbeat map' if sc.design == 'wingbeat' else 'averaged model'}, feedback "
         f"{sc.feedback}",
         f"full flapping model with actuators and the wing-trajectory generator, "

@@ -339,6 +339,8 @@ class NonlinearMPC(Controller):
         # command: a bad guess there kept it out of the torque limit's reach (12 uN m)
         self.max_step = max_step
         self._mixer_pinv = np.linalg.pinv(design.mixer)
+        self._stroke_pairs = [(lay.index(f"amplitude_{w}"), lay.index(f"offset_{w}"))
+                              for w in ("left", "right")]
         self.smax = design.insect.limits.stroke_max
         self.reach_rows, self.reach_0 = _stroke_reach_rows(design.z_orbit, design.mixer)
         self._build_qp(qp_options or {})
@@ -454,6 +456,8 @@ class NonlinearMPC(Controller):
         return self.xi_orbit + np.asarray(estimate, float)[self.xi_idx]
 
     def step(self, estimate, reference=None):
+        """The next command from the estimate; the reference is the plan's (reference, the
+        interface's single-wingbeat one, is not used: the NMPC needs the horizon's)."""
         v = self.iterate(self.xi_of(estimate), shift=True)
         self.k += 1
         return v
@@ -472,7 +476,7 @@ class NonlinearMPC(Controller):
         as DesignModel.feasible_command does, with this controller's rotation-timing bound."""
         d = self.design
         Z = np.clip(d.z_orbit + V @ d.mixer.T, self.lo, self.hi)
-        for a, o in d._limits[2]:
+        for a, o in self._stroke_pairs:
             Z[:, a] = np.minimum(Z[:, a], 2 * (self.smax - np.abs(Z[:, o])))
         return (Z - d.z_orbit) @ self._mixer_pinv.T
 

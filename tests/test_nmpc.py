@@ -163,6 +163,10 @@ def test_nmpc_tracks_a_planned_climb_inside_the_torque_limit(blowfly, design):
     assert tr["attitude_max_deg"] < 2.0
     assert tr["position_max_m"] < 5e-3
     assert s["controller_median_s"] > 0 and s["plan"]["projection_lost"]["max_rad"]
+    from analysis.flight_report import format_flight
+
+    text = format_flight(r)
+    assert "tracking of a planned climb" in text and "projected onto the 6 control axes" in text
 
 
 def test_bad_options_are_refused_by_name(blowfly, design):

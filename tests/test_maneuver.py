@@ -98,13 +98,13 @@ def test_hop_reaches_the_target_inside_the_limits(problem, hop, blowfly, trim):
 
 def test_hop_survives_resimulation_with_finer_quadrature(hop, blowfly):
     """The per-wingbeat inputs re-simulated by the RK4 Simulator on the averaged model with
-    128 quadrature phases end within 1 % of the hop distance and 0.3 deg of the optimum
-    (see the printout). The NLP evaluates 16 phases and corrects them towards 128 at its own
+    512 quadrature phases end within 1 % of the hop distance and 0.3 deg of the optimum
+    (see the printout). The NLP evaluates 16 phases and corrects them towards 512 at its own
     solution (the quadrature of a moving body converges slowly, see ocp/maneuver.py)."""
     v = hop.verification
     print(f"\nhop re-simulated: end off by {v['resim_final_position_error_m'] * 1e3:.3g} mm, "
           f"{math.degrees(v['resim_final_attitude_error_rad']):.3g} deg")
-    assert "128 phases" in v["resimulation"]
+    assert "512 phases" in v["resimulation"]
     assert hop.solves[-1]["corrections"] >= 1
     assert v["resim_final_position_error_m"] < 0.01 * 3 * blowfly.wing.length
     assert v["resim_final_attitude_error_rad"] < math.radians(0.3)
@@ -158,6 +158,18 @@ def test_yaw_turn_by_coning(problem, blowfly):
     assert v["resim_final_attitude_error_rad"] < math.radians(1)
 
 
+def test_saccade_target(blowfly, trim):
+    """The saccade: three wing lengths forward in the start's heading and a 90 deg turn to the
+    left, hover to hover (solved in benchmarks/optimal_control.py: a minimum-time saccade is
+    ~1-2 min, too long for a test)."""
+    man = Maneuver.standard("saccade", blowfly)
+    end = man.end_state(trim.x)
+    assert BODY.get(end, "x") == pytest.approx(3 * blowfly.wing.length)
+    assert BODY.get(end, "yaw") - BODY.get(trim.x, "yaw") == pytest.approx(math.pi / 2)
+    assert np.all(BODY.get(end, ["vx", "vy", "vz", "wx", "wy", "wz"]) == 0)
+    assert man.describe() == "saccade (x +33 mm, yaw +90 deg)"
+
+
 def test_infeasible_requests_name_the_constraint(problem, blowfly, trim):
     """A 90 deg turn in one wingbeat breaks the body-rate bound; a hover kinematics that needs
     more than the torque limit cannot start; a climb in one wingbeat fewer than T* = 9.9
@@ -177,7 +189,7 @@ def test_infeasible_requests_name_the_constraint(problem, blowfly, trim):
 
 def test_playback_of_staying_replays_the_periodic_orbit(problem, blowfly, orbit):
     """A maneuver of zero displacement is hover: the same kinematics every wingbeat, the hover
-    of the corrected (128-phase) averaged model, a hair from the 48-phase trim. Played on the
+    of the corrected (512-phase) averaged model, a hair from the 48-phase trim. Played on the
     full model from the periodic orbit with the orbit's kinematics it comes back to the orbit's
     state after each wingbeat, up to that hair grown by the unstable modes over 6 wingbeats."""
     stay = problem.solve(Maneuver("hop"), 6)

@@ -880,11 +880,7 @@ def _fly_maneuver(args):
             raise UsageError("--maneuver-size and --maneuver-beats need --maneuver KIND")
         return None
     kind = args.maneuver
-    size = None
-    if args.maneuver_size is not None:
-        size = _maneuver_size("yaw" if kind in ("yaw", "saccade") else kind,
-                              args.maneuver_size) if kind in _MANEUVER_SIZE else (
-            math.radians(args.maneuver_size) if kind == "saccade" else args.maneuver_size)
+    size = None if args.maneuver_size is None else _maneuver_size(kind, args.maneuver_size)
     return ManeuverSpec(kind=kind, size=size, beats=args.maneuver_beats)
 
 
@@ -1252,11 +1248,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--maneuver", default=None, choices=["climb", "yaw", "hop", "saccade"],
                    help="track a planned maneuver (ocp.maneuver, planned first; with "
                         "--controller lqr or nmpc): the report gives the tracking error "
-                        "against the plan. Saccade where the planner has it")
+                        "against the plan")
     p.add_argument("--maneuver-size", default=None, metavar="X", type=_number(
-        lambda x: x != 0, "a finite nonzero number (deg for yaw and saccade, mm otherwise)"),
-                   help="the maneuver's size in deg (yaw, saccade) or mm (default: the "
-                        "planner's)")
+        lambda x: x != 0, "a finite nonzero number (deg for yaw, mm otherwise)"),
+                   help="the maneuver's size in deg (yaw) or mm (hop, climb, and a saccade's "
+                        "forward distance; default: the planner's)")
     p.add_argument("--maneuver-beats", default=None, metavar="N", type=_positive_int(
         1, 400, "the planner's horizon"),
                    help="plan the maneuver at minimum effort in N wingbeats (default: minimum "

@@ -571,6 +571,8 @@ def summarize(loop: ClosedLoop, lg: FlightLog, wall: float, diverged: str | None
     if mpc_stats:
         out["mpc_max_slack_Nm"] = float(max(s["slack_Nm"] for s in mpc_stats))
         out["mpc_iterations_median"] = float(np.median([s["iterations"] for s in mpc_stats]))
+        if any("qp_failures" in s for s in mpc_stats):  # the NMPC's QPs HPIPM did not finish
+            out["nmpc_qp_failures"] = int(sum(s.get("qp_failures", 0) for s in mpc_stats))
     return out
 
 

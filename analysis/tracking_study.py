@@ -70,6 +70,7 @@ def fly_case(insect, plan: str, feedback: str, duration: float, design, controll
             "saturated_ms": s["saturated_time_s"] * 1e3,
             "controller_median_ms": s["controller_median_s"] * 1e3,
             "controller_p99_ms": s["controller_p99_s"] * 1e3,
+            "qp_failures": s.get("nmpc_qp_failures"),
             "projection_lost": s["plan"]["projection_lost"]}
     return rows, design
 
@@ -95,7 +96,9 @@ def report(results: dict) -> str:
                     f"{r['attitude_max_deg']:.2f} | {_change(r['flown'])} "
                     f"({_change(r['planned'])}) | {r['peak_torque_uNm']:.2f} of "
                     f"{r['torque_limit_uNm']:g}, {r['saturated_ms']:.1f} ms | "
-                    f"{r['controller_median_ms']:.2f} / {r['controller_p99_ms']:.2f} |")
+                    f"{r['controller_median_ms']:.2f} / {r['controller_p99_ms']:.2f}"
+                    + (f", {r['qp_failures']} QPs unfinished" if r["qp_failures"] else "")
+                    + " |")
     return "\n".join(lines)
 
 

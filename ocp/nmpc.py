@@ -76,10 +76,6 @@ PREDICTIONS = ("wingbeat", "averaged")
 QP_SOLVERS = ("hpipm",)
 
 
-class NMPCError(RuntimeError):
-    """The QP solver failed (not: a limit was active; that is what the slack is for)."""
-
-
 class _Mapped:
     """A compiled Function of N columns of inputs called through a buffer bound once to NumPy
     arrays: inputs (N, n_i) C-order arrays (CasADi's column-major (n_i, N)), outputs likewise."""
@@ -519,6 +515,11 @@ class NonlinearMPC(Controller):
         X, VP = Xb[:N, :nx], Xb[:N, nx:]
         t0 = time.perf_counter()
         F = pr.values(X, Vb, VP)
+        if not cold and not np.all(np.isfinite(F)):  # a guess gone wild: start again
+            self.xi_bar, self.v_bar = self._rollout(xi0, r, v_ref)
+            Xb, Vb = self.xi_bar, self.v_bar
+            X, VP = Xb[:N, :nx], Xb[:N, nx:]
+            F, cold = pr.values(X, Vb, VP), True
         if cold:  # every node's, in chunks of the mapped call's size
             self._J = [np.zeros((N, nx, nx)), np.zeros((N, nx, na)), np.zeros((N, nx, na))]
             for a in range(0, N, nj):
@@ -571,7 +572,7 @@ class NonlinearMPC(Controller):
         a_dm = ca.DM(self.A_sp, A[self._a_rows, self._a_cols])
         torque_rows = [np.arange(self.co[j] + 12, self.co[j] + 12 + len(self.keep))
                        for j in range(self.n_t)]
-        margin, solve_wall, iterations = self.torque_margin, 0.0, 0
+        margin, solve_wall, iterations, failed = self.torque_margin, 0.0, 0, 0
         exact = None
         for rounds in range(1, self.max_torque_rounds + 1):
             t0 = time.perf_counter()
@@ -580,11 +581,14 @@ class NonlinearMPC(Controller):
             solve_wall += time.perf_counter() - t0
             qs = self.solver.stats()
             iterations += int(qs.get("iter_count", 0))
-            if not qs.get("success", False):
-                raise NMPCError(f"HPIPM: {qs.get('return_status')} after "
-                                f"{qs.get('iter_count')} iterations (the QP has a solution "
-                                "for every start: the slack makes it feasible)")
             w = sol["x"].full().ravel()
+            if not qs.get("success", False):
+                # a controller must give a command every wingbeat: where HPIPM did not finish
+                # (its iteration limit, hit in a saccade's turn) no step is taken and the
+                # shifted guess is flown (its last iterate, taken instead, ran the trajectory
+                # to NaN); counted in the stats, not raised
+                failed += 1
+                w = np.zeros_like(w)
             dv0 = w[self.uo[0]:self.uo[0] + na] * Dv
             v0 = Vb[0] + dv0
             if self.torque_target is None or not self.n_t:
@@ -605,6 +609,7 @@ class NonlinearMPC(Controller):
         self.stats.append({
             "wall_s": time.perf_counter() - t_start, "model_s": t_model,
             "qp_s": solve_wall, "iterations": iterations, "torque_rounds": rounds,
+            "qp_failures": failed,
             "slack_Nm": float(max(slack, default=0.0)), "exact_torque_Nm": exact,
             "torque_margin": float(margin),
             "defect_max": float(np.max(np.abs(defects / Ds)))})

@@ -1,0 +1,616 @@
+"""Nonlinear MPC at the wingbeat rate: a real-time iteration on multiple shooting.
+
+Behind the same interface as ocp.lqr.LQR and ocp.mpc.LinearMPC (`step(estimate)` once per
+wingbeat, `reset()`), on the plant the design model linearises (ocp.design): the full flapping
+model flown through its actuators by the wing-trajectory generator, state xi = (body and wing
+states, the previous command's axes v_{k-1}), since the generator blends from the previous
+command. One shooting interval per wingbeat, N of them:
+
+    minimise   sum_{j<N} |xi_j - r_j|_Q^2 + |v_j - v_ref,j|_R^2 + |xi_N - r_N|_P^2
+                   + rho sum_j (eps_j + eps_j^2 / rho)
+    subject to xi_0 = the estimate,  xi_{j+1} = (F(x_j, v_j, v_{j-1}), v_j),
+               z_orbit + M v_j inside the control parameters' ranges and the stroke reach,
+               |torque(v_j, v_{j-1})| <= margin u_max + eps_j at the torque model's phases for
+               the first `torque_steps` wingbeats (default the whole horizon), eps_j >= 0,
+
+Q, R by Bryson's rule and P the LQR's cost-to-go (ocp.lqr, the same weights), r_j, v_ref,j a
+planned maneuver (ocp.tracking.Plan; past its end, hover at its end state) or hover at the orbit.
+Each wingbeat does one Gauss-Newton SQP step (the real-time iteration): the previous solution
+shifted by one wingbeat is the linearisation trajectory (its first node the new estimate), the
+map and its Jacobians are evaluated at the N nodes in one mapped, compiled call, the QP in the
+deviations from that trajectory is solved once by HPIPM (a Riccati-based interior-point method
+that takes the stage structure: no condensing, so the open-loop unstable map over the horizon
+does not enter its conditioning, where the linear MPC had to pre-stabilise for OSQP), and the
+trajectory is moved by the full step. Where the linearisation is at the periodic orbit and no
+constraint is active the QP is the LQR's problem over the horizon: with the terminal cost P its
+first command is the LQR's (tests/test_nmpc.py checks it).
+
+The torque limit: the generator's commanded torque at the torque model's phases
+(ocp.design.TorqueModel.exact, LinearMPC's rows), linearised at each shooting node of
+the whole horizon, softened by an exact-penalty slack (rho = 1e6 per unit of the limit), and,
+as LinearMPC does, the first command's exact torque is checked after the QP; over
+torque_target x limit the QP is solved again with the torque rows' bound lowered by the excess
+(at most max_torque_rounds solves). Each of these was measured necessary from a 10 + 10 deg
+truth start (tests/test_nmpc.py): with LinearMPC's 2 wingbeats of rows and its price (1e4) the
+flown torque reached 12-24 uN m: the slack's price was below the tracking cost's multipliers,
+and a command inside the limit left the next one outside.
+Later commands are also held in a trust region of max_step axis scales around the shifted
+guess, and the rotation timing within max_rotation_timing of the orbit's (as the planner).
+
+Prediction models (`prediction=`):
+- "wingbeat": the exact one-wingbeat map of the design plant (vifs_sym.integrators'
+  integrator: the same RK4 steps, the nominal vehicle), and its Jacobians by the chain rule
+  through the steps (each step's SX Jacobian, J_{i+1} = A_i J_i + B_i, a mapaccum), compiled
+  (vifs_sym.cache.compile_function, -O1: the same speed as -O3 here at a fraction of the compile
+  time) and mapped over the N nodes: one call. Right laterally by construction.
+- "averaged": the wingbeat-averaged model (vifs_sym.averaging.AveragedModel, n_phase phases, the
+  prescribed kinematics of the trim; its input z_trim + M v) for the body rows of the Jacobians,
+  its one-wingbeat flow by RK4 over `averaged_steps` steps at the averaged state (the phase-0
+  state less the orbit's offset from the trim, ocp.tracking); the wing rows from the exact map
+  at the orbit (the averaged model has no wings; the design model's averaged kind does the same).
+  correct=True (default): the map's values at the nodes are the exact map's, so the QP's
+  prediction is exact along the shooting trajectory and only its sensitivities are the averaged
+  model's (a corrected averaged prediction; the iterates converge to trajectories of the exact
+  map). correct=False: the averaged model alone (its lateral modes are wrong: docs/stability.md).
+The averaged model is built through `averaged_model` so that a faster one can be given.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from vifs_sym.averaging import AveragedModel
+from vifs_sym.body import BODY
+from vifs_sym.controls import ControlMap, control_bounds, control_layout
+from vifs_sym.generator import CommandedModel
+from vifs_sym.integrators import _bind_buffer, compile_function, explicit_rk_step
+
+from .design import PREVIOUS, DesignModel
+from .lqr import AXIS_SCALES, LQR, Controller, Weights, bryson_weights, state_scales
+from .mpc import _phase_rows, _stroke_reach_rows
+
+PREDICTIONS = ("wingbeat", "averaged")
+QP_SOLVERS = ("hpipm",)
+
+
+class _Mapped:
+    """A compiled Function of N columns of inputs called through a buffer bound once to NumPy
+    arrays: inputs (N, n_i) C-order arrays (CasADi's column-major (n_i, N)), outputs likewise."""
+
+    def __init__(self, fn: ca.Function, compiled: bool):
+        self.fn = compile_function(fn, ("-O1",)) if compiled else fn
+        self.args = [np.zeros((fn.size2_in(i), fn.size1_in(i))) for i in range(fn.n_in())]
+        self.res = [np.zeros((fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]
+        self._buf, self._eval = _bind_buffer(self.fn, self.args, self.res)
+
+    def __call__(self, *inputs):
+        for a, x in zip(self.args, inputs, strict=True):
+            a[...] = x
+        self._eval()
+        return self.res
+
+
+class WingbeatPrediction:
+    """The exact one-wingbeat map of the design plant without its sensors (they never act on
+    the body) at N nodes: (x, v, v_prev) -> x(T), and the Jacobians d x(T) / d (x, v, v_prev)."""
+
+    kind = "wingbeat"
+
+    def __init__(self, design: DesignModel, horizon: int, compiled: bool = True,
+                 method: str = "rk4", jacobian_nodes: int | None = None):
+        ins = design.insect
+        self.model = bare = CommandedModel(ins, design.model.controls.u_base)
+        self.names = list(bare.state.names)
+        nx, na, S = bare.nx, len(design.axes), design.steps_per_beat
+        self.nx, self.na = nx, na
+        self.jacobian_nodes = nj = horizon if jacobian_nodes is None else jacobian_nodes
+        step = explicit_rk_step(bare.dynamics, method)
+        x, v, vp, t = ca.SX.sym("x", nx), ca.SX.sym("v", na), ca.SX.sym("vp", na), ca.SX.sym("t")
+        J = ca.SX.sym("J", nx, nx + 2 * na)
+        h = 1.0 / (ins.kinematics.frequency * S)
+        M, z0 = ca.DM(design.mixer), ca.DM(design.z_orbit)
+        u = ca.vertcat(z0 + M @ v, z0 + M @ vp, 0)  # the wingbeat starts at t = 0
+        xn = step(x, u, bare.p0, t, h)
+        # one step and its Jacobian carried along: J_{i+1} = A_i J_i + [0, B_i]
+        A, B = ca.jacobian(xn, x), ca.jacobian(xn, ca.vertcat(v, vp))
+        chain = ca.Function("nmpc_step_jac", [x, J, v, vp, t],
+                            [xn, A @ J + ca.horzcat(ca.SX.zeros(nx, nx), B)])
+        value = ca.Function("nmpc_step", [x, v, vp, t], [xn])
+        times = h * ca.DM(np.arange(S)).T
+        X0, V, VP = ca.MX.sym("x", nx), ca.MX.sym("v", na), ca.MX.sym("vp", na)
+        XX, JJ = chain.mapaccum("nmpc_beat_jac_acc", S, 2)(
+            X0, ca.horzcat(ca.DM.eye(nx), ca.DM.zeros(nx, 2 * na)), V, VP, times)
+        XV = value.mapaccum("nmpc_beat_acc", S)(X0, V, VP, times)
+        tag = f"{ins.name}_{S}"
+        with_jac = ca.Function(f"nmpc_wingbeat_jac_{tag}", [X0, V, VP],
+                               [XX[:, -1], ca.densify(JJ[:, -(nx + 2 * na):])])
+        only = ca.Function(f"nmpc_wingbeat_{tag}", [X0, V, VP], [XV[:, -1]])
+        self.single_jacobian = with_jac  # one node, uncompiled: for checks
+        self._jac = _Mapped(with_jac.map(nj), compiled) if nj else None
+        self._val = _Mapped(only.map(horizon), compiled)
+
+    def values(self, X, V, VP) -> np.ndarray:
+        """(N, nx): x(T) from each node's (x, v, v_prev) rows."""
+        return self._val(X, V, VP)[0].copy()
+
+    def jacobians(self, X, V, VP):
+        """(Jx (n, nx, nx), Jv (n, nx, na), Jp (n, nx, na)) at the n <= jacobian_nodes rows
+        given (fewer rows are repeated into the mapped call's)."""
+        _, J = self._jac(X, V, VP)
+        n, nx, na = X.shape[0], self.nx, self.na
+        J = J.reshape(self.jacobian_nodes, nx + 2 * na, nx)[:n].transpose(0, 2, 1)
+        return J[:, :, :nx].copy(), J[:, :, nx:nx + na].copy(), J[:, :, nx + na:].copy()
+
+
+def averaged_model(insect, n_phase: int, controls) -> AveragedModel:
+    """The averaged prediction model (input: the 8 control parameters); the one place to swap
+    in a faster averaged model."""
+    return AveragedModel(insect, n_phase, controls)
+
+
+class AveragedPrediction:
+    """The averaged model's one-wingbeat flow for the body rows, the exact map's linearisation
+    at the orbit for the wing rows; values from the exact map where correct=True (module
+    docstring)."""
+
+    kind = "averaged"
+
+    def __init__(self, design: DesignModel, horizon: int, n_phase: int = 16,
+                 steps: int = 4, correct: bool = True, compiled: bool = True,
+                 exact: WingbeatPrediction | None = None):
+        ins, trim = design.insect, design.trim
+        self.exact = exact or WingbeatPrediction(design, horizon, compiled, jacobian_nodes=0)
+        self.names, self.nx, self.na = self.exact.names, self.exact.nx, self.exact.na
+        self.jacobian_nodes = horizon  # cheap: all of them
+        self.correct = correct
+        controls = ControlMap(trim.u)
+        self.averaged = avg = averaged_model(ins, n_phase, controls)
+        nb, na = BODY.size, self.na
+        xb, v = ca.SX.sym("xb", nb), ca.SX.sym("v", na)
+        z = ca.DM(controls.z_base) + ca.DM(design.mixer) @ v
+        T = 1.0 / ins.kinematics.frequency
+        self.period = T
+        h = T / steps
+        y = xb
+        for _ in range(steps):  # RK4 of the averaged dynamics over one wingbeat, z held
+            k1 = avg.dynamics(y, z, avg.p0, 0)
+            k2 = avg.dynamics(y + h / 2 * k1, z, avg.p0, 0)
+            k3 = avg.dynamics(y + h / 2 * k2, z, avg.p0, 0)
+            k4 = avg.dynamics(y + h * k3, z, avg.p0, 0)
+            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        # the sensitivities: the continuous Jacobians at the node, held over the wingbeat
+        # (zero-order hold, as the averaged design discretises its A, B): expm([[A, B], [0, 0]]
+        # T) by a 12-term Taylor series of a quarter of it, squared twice (|A T / 4| < 1 at
+        # these rates: error < 1e-9), inside the compiled Function; scipy's expm per node
+        # took ms on the shared machine (multi-threaded BLAS on 18 x 18 matrices). The SX
+        # Jacobian through the RK4 steps of the 16-phase quadrature took ~10 min to compile
+        # and ~1 ms a node to evaluate, more than the exact map's
+        xdot = avg.dynamics(xb, z, avg.p0, 0)
+        aug = ca.vertcat(ca.horzcat(ca.jacobian(xdot, xb), ca.jacobian(xdot, v)),
+                         ca.SX.zeros(na, nb + na)) * (T / 4)
+        E, term = ca.SX.eye(nb + na), ca.SX.eye(nb + na)
+        for i in range(1, 13):
+            term = term @ aug / i
+            E = E + term
+        E = E @ E
+        E = E @ E
+        flow = ca.Function(f"nmpc_averaged{n_phase}_{steps}_{ins.name}", [xb, v], [y])
+        jac = ca.Function(f"nmpc_averaged{n_phase}_zoh_{ins.name}", [xb, v],
+                          [ca.densify(E[:nb, :nb]), ca.densify(E[:nb, nb:])])
+        self._flow = _Mapped(flow.map(horizon), compiled) if not correct else None
+        self._jac = _Mapped(jac.map(horizon), compiled)
+        st = design.model.state
+        self.body = [self.names.index(n) for n in BODY.names]
+        self.wings = [i for i, n in enumerate(self.names) if n not in BODY.names]
+        # the orbit's phase-0 body state less the trim state: the averaged state is the
+        # phase-0 state less this (ocp.tracking; position does not enter the dynamics)
+        self.delta = st.get(design.x_orbit, BODY.names) - trim.x
+        cols = [design.states.index(n) for n in self.names]
+        prev = design.index(PREVIOUS)
+        wr = [design.states.index(self.names[i]) for i in self.wings]
+        self.x_orbit = design.x_orbit[[st.index(n) for n in self.names]]
+        self.W_x = design.Phi[np.ix_(wr, cols)]
+        self.W_p = design.Phi[np.ix_(wr, prev)]
+        self.W_v = design.Gamma[wr]
+
+    def values(self, X, V, VP) -> np.ndarray:
+        if self.correct:
+            return self.exact.values(X, V, VP)
+        out = np.zeros_like(X)
+        out[:, self.body] = self._flow(X[:, self.body] - self.delta, V)[0] + self.delta
+        dx = X - self.x_orbit
+        out[:, self.wings] = (self.x_orbit[self.wings] + dx @ self.W_x.T + VP @ self.W_p.T
+                              + V @ self.W_v.T)
+        return out
+
+    def jacobians(self, X, V, VP):
+        N, nx, na, nb = X.shape[0], self.nx, self.na, len(self.body)
+        Ad, Bd = self._jac(X[:, self.body] - self.delta, V)
+        Jx, Jv, Jp = np.zeros((N, nx, nx)), np.zeros((N, nx, na)), np.zeros((N, nx, na))
+        Jx[np.ix_(range(N), self.body, self.body)] = Ad.reshape(N, nb, nb).transpose(0, 2, 1)
+        Jv[:, self.body, :] = Bd.reshape(N, na, nb).transpose(0, 2, 1)
+        Jx[:, self.wings, :] = self.W_x
+        Jv[:, self.wings, :] = self.W_v
+        Jp[:, self.wings, :] = self.W_p
+        return Jx, Jv, Jp
+
+
+class NonlinearMPC(Controller):
+    """The real-time-iteration NMPC (module docstring). plan: an ocp.tracking.Plan to track
+    (None: hover at the orbit); the wingbeat count since reset() indexes it."""
+
+    name = "nmpc"
+
+    def __init__(self, design: DesignModel, horizon: int = 5, prediction: str = "wingbeat",
+                 weights: Weights | None = None, position: bool = True,
+                 input_weight: float = 3.0, plan=None, torque_steps: int = 5,
+                 torque_phases: int = 32, torque_margin: float = 0.95,
+                 torque_window: float = 0.5, torque_target: float | None = 0.98,
+                 max_torque_rounds: int = 5, slack_weight: float = 1e6,
+                 qp_solver: str = "hpipm", qp_options: dict | None = None,
+                 compiled: bool = True, n_phase: int = 16, correct: bool = True,
+                 averaged_steps: int = 4, jacobian_nodes: int | None = None,
+                 max_rotation_timing: float = np.radians(20.0), max_step: float = 3.0,
+                 predictor=None):
+        if horizon < 1:
+            raise ValueError(f"horizon = {horizon}; expected >= 1 wingbeat")
+        if prediction not in PREDICTIONS:
+            raise ValueError(f"prediction = {prediction!r}; expected one of {PREDICTIONS}")
+        if qp_solver not in QP_SOLVERS:
+            raise ValueError(f"qp_solver = {qp_solver!r}; expected one of {QP_SOLVERS}")
+        if design.kind != "wingbeat":
+            raise ValueError(f"design = {design.kind!r}: the NMPC takes the exact (wingbeat) "
+                             "design; its prediction model is the option prediction=")
+        self.design, self.N, self.plan = design, horizon, plan
+        self.prediction_kind = prediction
+        if predictor is not None:
+            self.predictor = predictor
+        elif prediction == "wingbeat":
+            if jacobian_nodes is not None and not 1 <= jacobian_nodes <= horizon:
+                raise ValueError(f"jacobian_nodes = {jacobian_nodes}; expected 1 to the "
+                                 f"horizon ({horizon})")
+            self.predictor = WingbeatPrediction(design, horizon, compiled,
+                                                jacobian_nodes=jacobian_nodes)
+        else:
+            self.predictor = AveragedPrediction(design, horizon, n_phase, averaged_steps,
+                                                correct, compiled)
+        pr = self.predictor
+        self.weights = weights or bryson_weights(design, position, input_weight)
+        self.lqr = LQR(design, self.weights)  # the terminal cost P (and the test's reference)
+        # xi = (the predictor's states, previous command), as names of the design's s
+        self.xi_names = pr.names + PREVIOUS
+        self.xi_idx = design.index(self.xi_names)
+        ns, na, N = len(self.xi_names), len(design.axes), horizon
+        self.ns, self.na, self.nx = ns, na, pr.nx
+        st = design.model.state
+        self.xi_orbit = np.r_[design.x_orbit[[st.index(n) for n in pr.names]], np.zeros(na)]
+        self.Ds = state_scales(design, self.xi_names)
+        self.Dv = np.array([AXIS_SCALES[a] for a in design.axes])
+        Q = np.zeros((ns, ns))
+        wi = [self.xi_names.index(n) for n in self.weights.states]
+        Q[np.ix_(wi, wi)] = self.weights.Q
+        P = np.zeros((ns, ns))
+        li = [self.xi_names.index(n) for n in self.lqr.states]
+        P[np.ix_(li, li)] = self.lqr.P
+        self.Q, self.P, self.R = Q, P, self.weights.R
+        self.slack_weight = slack_weight
+        self.torque_margin, self.torque_target = torque_margin, torque_target
+        self.max_torque_rounds = max_torque_rounds
+
+        # the torque rows (as LinearMPC keeps them) and their linearisation along the nodes
+        tq = design.torque
+        self.n_t = min(torque_steps, N)
+        # LinearMPC's rows: on the side, and at the phases, where the hover torque is within
+        # torque_window of the limit (both signs at every phase made the QP 4x larger and
+        # held the limit no better: the flown peak is checked exactly below)
+        keep = [r for r in _phase_rows(tq.n_phase, torque_phases)
+                if abs(tq.u0[r]) >= (1 - torque_window) * tq.limit]
+        self.keep, self.sign = keep, np.sign(tq.u0[keep])
+        vs_, vps = ca.SX.sym("v", na), ca.SX.sym("vp", na)
+        u = tq.exact(vs_, vps)[keep]
+        # compiled and called through buffers: in CasADi's virtual machine the torque rows'
+        # Jacobians and the exact check took ~1.5 ms a wingbeat
+        torque = ca.Function(f"nmpc_torque_{design.insect.name}_{len(keep)}", [vs_, vps],
+                             [u, ca.densify(ca.jacobian(u, vs_)),
+                              ca.densify(ca.jacobian(u, vps))])
+        self._torque_n = _Mapped(torque.map(self.n_t), compiled) if self.n_t else None
+        peak = ca.Function(f"nmpc_torque_peak_{design.insect.name}", [vs_, vps],
+                           [ca.mmax(ca.fabs(tq.exact(vs_, vps)))])
+        self._peak = _Mapped(peak, compiled)
+        self.lo, self.hi = control_bounds(design.insect)
+        # the rotation timing within max_rotation_timing of the orbit's, as the planner bounds
+        # it: the axis moves the mean wrench little per radian, and an unbounded QP took it to
+        # -2 rad from a 10 deg start, where its linearisation was long gone
+        lay = control_layout()
+        for w in ("left", "right"):
+            i = lay.index(f"rotation_phase_{w}")
+            self.lo[i] = max(self.lo[i], design.z_orbit[i] - max_rotation_timing)
+            self.hi[i] = min(self.hi[i], design.z_orbit[i] + max_rotation_timing)
+        # a trust region of each later command's change per iteration, in axis scales: the
+        # linearisation of a full Gauss-Newton step of 20 deg of amplitude over 5 wingbeats
+        # was off by hundreds of rad/s of roll rate at the horizon's end. Not on the first
+        # command: a bad guess there kept it out of the torque limit's reach (12 uN m)
+        self.max_step = max_step
+        self._mixer_pinv = np.linalg.pinv(design.mixer)
+        self._stroke_pairs = [(lay.index(f"amplitude_{w}"), lay.index(f"offset_{w}"))
+                              for w in ("left", "right")]
+        self.smax = design.insect.limits.stroke_max
+        self.reach_rows, self.reach_0 = _stroke_reach_rows(design.z_orbit, design.mixer)
+        self._build_qp(qp_options or {})
+        self.reset()
+
+    # --- the QP's structure -----------------------------------------------------------------
+
+    def _build_qp(self, options: dict):
+        ns, na, N, n_t = self.ns, self.na, self.N, self.n_t
+        nk = len(self.keep)
+        nu = [na + (1 if j < n_t else 0) for j in range(N)]
+        ng = [8 + 4 + (nk if j < n_t else 0) for j in range(N)] + [0]
+        # variable offsets: [xi_0, u_0, xi_1, u_1, ..., xi_N]
+        xo, uo, pos = [], [], 0
+        for j in range(N):
+            xo.append(pos)
+            pos += ns
+            uo.append(pos)
+            pos += nu[j]
+        xo.append(pos)
+        pos += ns
+        self.n_var = pos
+        go, co, row = [], [], 0  # gap and lincon row offsets
+        for j in range(N):
+            go.append(row)
+            row += ns
+            co.append(row)
+            row += ng[j]
+        self.n_con = row
+        self.xo, self.uo, self.go, self.co, self.nu_stage, self.ng = xo, uo, go, co, nu, ng
+        nx = self.nx
+        mask = np.zeros((self.n_con, self.n_var), bool)
+        for j in range(N):
+            g, x, u, xn = go[j], xo[j], uo[j], xo[j + 1]
+            mask[g:g + nx, x:x + ns] = True  # F's rows on xi_j (state and previous command)
+            mask[g:g + nx, u:u + na] = True  # on v_j
+            mask[g + nx + np.arange(na), u + np.arange(na)] = True  # previous <- v_j
+            mask[g + np.arange(ns), xn + np.arange(ns)] = True  # -I
+            c = co[j]
+            mask[c:c + 12, u:u + na] = True  # ranges and reach on v_j
+            if j < n_t:
+                prev = x + nx + np.arange(na)
+                mask[np.ix_(c + 12 + np.arange(nk), prev)] = True
+                mask[c + 12:c + 12 + nk, u:u + na] = True
+                mask[c + 12:c + 12 + nk, u + na] = True  # slack
+        # the constant part of A and of the variable bounds
+        A0 = np.zeros((self.n_con, self.n_var))
+        lbx0, ubx0 = np.full(self.n_var, -np.inf), np.full(self.n_var, np.inf)
+        Dv, Dp = self.Dv, self.Ds[nx:]
+        for j in range(N):
+            g, u, xn, c = go[j], uo[j], xo[j + 1], co[j]
+            A0[g + nx + np.arange(na), u + np.arange(na)] = Dv / Dp  # previous <- v_j
+            A0[g + np.arange(ns), xn + np.arange(ns)] = -1.0
+            A0[c:c + 8, u:u + na] = self.design.mixer * Dv[None, :]
+            A0[c + 8:c + 12, u:u + na] = self.reach_rows * Dv[None, :]
+            if j < n_t:
+                A0[c + 12:c + 12 + nk, u + na] = -1.0
+                lbx0[u + na] = 0.0  # the slack
+            if j:  # a trust region on later commands; the first's torque is checked exactly
+                lbx0[u:u + na], ubx0[u:u + na] = -self.max_step, self.max_step
+        lbx0[:ns] = ubx0[:ns] = 0.0  # xi_0 is the estimate: the linearisation point itself
+        self._A0, self._lbx0, self._ubx0 = A0, lbx0, ubx0
+        r, c = np.nonzero(mask.T)  # column-major: CasADi's nonzero order
+        self._a_rows, self._a_cols = c, r
+        self.A_sp = ca.Sparsity.triplet(self.n_con, self.n_var, c.tolist(), r.tolist())
+        # the Gauss-Newton Hessian: constant
+        Hd = np.zeros((self.n_var, self.n_var))
+        Qs = self.Ds[:, None] * self.Q * self.Ds[None, :]
+        Rs = self.Dv[:, None] * self.R * self.Dv[None, :]
+        Ps = self.Ds[:, None] * self.P * self.Ds[None, :]
+        for j in range(N):
+            Hd[xo[j]:xo[j] + ns, xo[j]:xo[j] + ns] = 2 * Qs
+            Hd[uo[j]:uo[j] + na, uo[j]:uo[j] + na] = 2 * Rs
+            if j < n_t:
+                Hd[uo[j] + na, uo[j] + na] = 2.0 * self.slack_weight
+        Hd[xo[N]:, xo[N]:] = 2 * Ps
+        Hd = 0.5 * (Hd + Hd.T)
+        self._H = H = ca.sparsify(ca.DM(Hd))
+        opts = {"N": N, "nx": [ns] * (N + 1), "nu": nu + [0], "ng": ng, "error_on_fail": False,
+                "hpipm": {"iter_max": 100, "mode": "speed",
+                          # its default residual tolerances (1e-8 on the gradient) are not
+                          # reached at this problem's scale (the terminal cost's entries are
+                          # ~1e3): the iterate matched qrqp's solution to 1e-12 but was not
+                          # declared converged in 300 iterations
+                          "res_g_max": 1e-5, "res_b_max": 1e-7, "res_d_max": 1e-7,
+                          "res_m_max": 1e-7, **options}}
+        self.solver = ca.conic("nmpc_qp", "hpipm", {"h": H.sparsity(), "a": self.A_sp}, opts)
+        self.qp_options = opts
+        # (a FunctionBuffer of the conic, which would save the DM conversions (~1 ms a call
+        # for A's ~7000 nonzeros), made HPIPM fail on QPs the ordinary call solves in 8
+        # iterations, and one of an MX Function around it crashed the process: not used)
+
+    # --- the real-time iteration ------------------------------------------------------------
+
+    def reset(self):
+        """A fresh start: the trajectory is initialised from the reference at the next step."""
+        self.k = 0
+        self.xi_bar = None
+        self.v_bar = None
+        self._J = None
+        self.stats: list[dict] = []
+
+    def reference(self, k: int):
+        """(r (N+1, ns), v_ref (N, na)): the reference over the horizon from wingbeat k, in xi
+        (absolute: orbit + the plan's deviation)."""
+        if self.plan is None:
+            r = np.tile(self.xi_orbit, (self.N + 1, 1))
+            return r, np.zeros((self.N, self.na))
+        s = self.plan.states_over(k, self.N + 1)[:, self.xi_idx]
+        return self.xi_orbit + s, self.plan.commands_over(k, self.N)
+
+    def xi_of(self, estimate) -> np.ndarray:
+        return self.xi_orbit + np.asarray(estimate, float)[self.xi_idx]
+
+    def step(self, estimate, reference=None):
+        """The next command from the estimate; the reference is the plan's (reference, the
+        interface's single-wingbeat one, is not used: the NMPC needs the horizon's)."""
+        v = self.iterate(self.xi_of(estimate), shift=True)
+        self.k += 1
+        return v
+
+    def converge(self, estimate, iterations: int = 10) -> np.ndarray:
+        """Several SQP iterations at the same wingbeat (no shift, no time advance): the fixed
+        point of the RTI for this estimate (tests)."""
+        xi0 = self.xi_of(estimate)
+        v = self.iterate(xi0, shift=self.xi_bar is not None)
+        for _ in range(iterations - 1):
+            v = self.iterate(xi0, shift=False)
+        return v
+
+    def _inside(self, V: np.ndarray) -> np.ndarray:
+        """Commands V (rows) moved into the control parameters' ranges and the stroke reach,
+        as DesignModel.feasible_command does, with this controller's rotation-timing bound."""
+        d = self.design
+        Z = np.clip(d.z_orbit + V @ d.mixer.T, self.lo, self.hi)
+        for a, o in self._stroke_pairs:
+            Z[:, a] = np.minimum(Z[:, a], 2 * (self.smax - np.abs(Z[:, o])))
+        return (Z - d.z_orbit) @ self._mixer_pinv.T
+
+    def _rollout(self, xi0, r, v_ref):
+        """The predictor's trajectory from xi0 under the reference's commands: a cold start
+        without defects (N sequential map evaluations, once), its commands where the
+        reference's are. (The LQR's tracking law instead started a 10 deg start at 20 deg of
+        amplitude, out of the trust region's reach of the torque limit.)"""
+        N, nx = self.N, self.nx
+        Xb, Vb = np.zeros((N + 1, self.ns)), np.array(v_ref, float).copy()
+        Xb[0] = xi0
+        for j in range(N):
+            rows = np.repeat(Xb[j:j + 1], N, axis=0)
+            vv = np.repeat(Vb[j:j + 1], N, axis=0)
+            Xb[j + 1, :nx] = self.predictor.values(rows[:, :nx], vv, rows[:, nx:])[0]
+            Xb[j + 1, nx:] = Vb[j]
+        return Xb, Vb
+
+    def iterate(self, xi0: np.ndarray, shift: bool) -> np.ndarray:
+        t_start = time.perf_counter()
+        N, ns, na, nx = self.N, self.ns, self.na, self.nx
+        r, v_ref = self.reference(self.k)
+        pr = self.predictor
+        nj = pr.jacobian_nodes
+        cold = self.xi_bar is None
+        if cold:  # the LQR's flight from the estimate along the reference
+            self.xi_bar, self.v_bar = self._rollout(xi0, r, v_ref)
+        elif shift:
+            self.xi_bar = np.vstack([self.xi_bar[1:], self.xi_bar[-1:]])
+            self.v_bar = np.vstack([self.v_bar[1:], self.v_bar[-1:]])
+            # the Jacobians past the first jacobian_nodes nodes: the previous iteration's,
+            # shifted with their nodes (exact where they were taken; the last one repeated)
+            self._J = [np.concatenate([J[1:], J[-1:]]) for J in self._J]
+        self.xi_bar[0] = xi0
+        # the guess's commands into the ranges: the trust region is centred on them, and a
+        # guess outside the rotation-timing bound by more than its radius made the QP
+        # infeasible (a 5 + 5 deg start, HPIPM's minimum step)
+        self.v_bar[:] = self._inside(self.v_bar)
+        Xb, Vb = self.xi_bar, self.v_bar
+        X, VP = Xb[:N, :nx], Xb[:N, nx:]
+        t0 = time.perf_counter()
+        F = pr.values(X, Vb, VP)
+        if not cold and not np.all(np.isfinite(F)):  # a guess gone wild: start again
+            self.xi_bar, self.v_bar = self._rollout(xi0, r, v_ref)
+            Xb, Vb = self.xi_bar, self.v_bar
+            X, VP = Xb[:N, :nx], Xb[:N, nx:]
+            F, cold = pr.values(X, Vb, VP), True
+        if cold:  # every node's, in chunks of the mapped call's size
+            self._J = [np.zeros((N, nx, nx)), np.zeros((N, nx, na)), np.zeros((N, nx, na))]
+            for a in range(0, N, nj):
+                rows = np.minimum(np.arange(a, a + nj), N - 1)
+                for J, new in zip(self._J, pr.jacobians(X[rows], Vb[rows], VP[rows]),
+                                  strict=True):
+                    J[a:a + nj] = new[:len(range(a, min(a + nj, N)))]
+        else:
+            for J, new in zip(self._J, pr.jacobians(X[:nj], Vb[:nj], VP[:nj]), strict=True):
+                J[:nj] = new
+        Jx, Jv, Jp = self._J
+        t_model = time.perf_counter() - t0
+        Ds, Dv = self.Ds, self.Dv
+        Dx, Dp = Ds[:nx], Ds[nx:]
+        defects = np.c_[F, Vb] - Xb[1:]  # of the linearisation trajectory
+        # the constant blocks (identities, ranges, reach, slack columns, bounds) are set once
+        A, lbx, ubx = self._A0.copy(), self._lbx0.copy(), self._ubx0.copy()
+        lba, uba = np.zeros(self.n_con), np.zeros(self.n_con)
+        g = np.zeros(self.n_var)
+        z_bar = self.design.z_orbit + Vb @ self.design.mixer.T
+        reach = self.reach_0 + Vb @ self.reach_rows.T
+        Qs_g = 2 * Ds * ((Xb - r) @ self.Q)  # gradients (rows: nodes)
+        Rs_g = 2 * Dv * ((Vb - v_ref) @ self.R)
+        lim = self.design.torque.limit
+        if self.n_t:
+            Tu, Tv, Tp = self._torque_n(Vb[:self.n_t], VP[:self.n_t])
+            nk = len(self.keep)
+            # the mapped Jacobians side by side, column-major: (n_t na, nk) -> (n_t, nk, na)
+            Tv = Tv.reshape(self.n_t, na, nk).transpose(0, 2, 1)
+            Tp = Tp.reshape(self.n_t, na, nk).transpose(0, 2, 1)
+        for j in range(N):
+            gj, xj, uj, cj = self.go[j], self.xo[j], self.uo[j], self.co[j]
+            A[gj:gj + nx, xj:xj + nx] = Jx[j] * Dx[None, :] / Dx[:, None]
+            A[gj:gj + nx, xj + nx:xj + ns] = Jp[j] * Dp[None, :] / Dx[:, None]
+            A[gj:gj + nx, uj:uj + na] = Jv[j] * Dv[None, :] / Dx[:, None]
+            lba[gj:gj + ns] = uba[gj:gj + ns] = -defects[j] / Ds
+            lba[cj:cj + 8], uba[cj:cj + 8] = self.lo - z_bar[j], self.hi - z_bar[j]
+            lba[cj + 8:cj + 12], uba[cj + 8:cj + 12] = -np.inf, self.smax - reach[j]
+            if j < self.n_t:
+                sg = self.sign[:, None] / lim
+                rows = slice(cj + 12, cj + 12 + len(self.keep))
+                A[rows, xj + nx:xj + ns] = sg * Tp[j] * Dp[None, :]
+                A[rows, uj:uj + na] = sg * Tv[j] * Dv[None, :]
+                lba[rows] = -np.inf
+                uba[rows] = self.torque_margin - self.sign * Tu[j] / lim
+                g[uj + na] = self.slack_weight
+            g[xj:xj + ns] = Qs_g[j]
+            g[uj:uj + na] = Rs_g[j]
+        g[self.xo[N]:] = 2 * Ds * ((Xb[N] - r[N]) @ self.P)
+        a_dm = ca.DM(self.A_sp, A[self._a_rows, self._a_cols])
+        torque_rows = [np.arange(self.co[j] + 12, self.co[j] + 12 + len(self.keep))
+                       for j in range(self.n_t)]
+        margin, solve_wall, iterations, failed = self.torque_margin, 0.0, 0, 0
+        exact = None
+        for rounds in range(1, self.max_torque_rounds + 1):
+            t0 = time.perf_counter()
+            sol = self.solver(h=self._H, g=g, a=a_dm, lba=lba, uba=uba, lbx=lbx,
+                              ubx=ubx)
+            solve_wall += time.perf_counter() - t0
+            qs = self.solver.stats()
+            iterations += int(qs.get("iter_count", 0))
+            w = sol["x"].full().ravel()
+            if not qs.get("success", False):
+                # a controller must give a command every wingbeat: where HPIPM did not finish
+                # (its iteration limit, hit in a saccade's turn) no step is taken and the
+                # shifted guess is flown (its last iterate, taken instead, ran the trajectory
+                # to NaN); counted in the stats, not raised
+                failed += 1
+                w = np.zeros_like(w)
+            dv0 = w[self.uo[0]:self.uo[0] + na] * Dv
+            v0 = Vb[0] + dv0
+            if self.torque_target is None or not self.n_t:
+                break
+            exact = float(self._peak(v0, Xb[0, nx:])[0][0, 0])
+            excess = exact / lim - self.torque_target
+            if excess <= 0 or rounds == self.max_torque_rounds:
+                break
+            margin -= excess
+            for rows in torque_rows:
+                uba[rows] -= excess
+        # the step, in full (the real-time iteration)
+        for j in range(N + 1):
+            self.xi_bar[j] += Ds * w[self.xo[j]:self.xo[j] + ns]
+        for j in range(N):
+            self.v_bar[j] += Dv * w[self.uo[j]:self.uo[j] + na]
+        slack = [w[self.uo[j] + na] * lim for j in range(self.n_t)]
+        self.stats.append({
+            "wall_s": time.perf_counter() - t_start, "model_s": t_model,
+            "qp_s": solve_wall, "iterations": iterations, "torque_rounds": rounds,
+            "qp_failures": failed,
+            "slack_Nm": float(max(slack, default=0.0)), "exact_torque_Nm": exact,
+            "torque_margin": float(margin),
+            "defect_max": float(np.max(np.abs(defects / Ds)))})
+        return self.v_bar[0].copy()

@@ -182,13 +182,19 @@ class FittedWrench:
         reach."""
         lo, hi = control_bounds(self.insect)
         pts = []
-        while len(pts) < n:
+        for _ in range(100):
+            if len(pts) >= n:
+                break
             s = rng.uniform(-1, 1, (2 * n, 14))
             q = self.center + s * self.half
             z = q[:, 6:]
             ok = (np.all(z >= lo, axis=1) & np.all(z <= hi, axis=1)
                   & np.all(stroke_extents(z) <= self.insect.limits.stroke_max, axis=1))
             pts.extend(q[ok])
+        if len(pts) < n:
+            raise ValueError(f"{self.insect.name}: the fit's box holds almost no controls inside "
+                             "their mechanical ranges and the stroke reach (its base is outside "
+                             "them?)")
         return np.array(pts[:n])
 
     def quadrature_means(self, q: np.ndarray, n_phase: int, batch: int = 256) -> np.ndarray:

@@ -1,6 +1,6 @@
 """The fitted averaged model (vifs_sym.fitted) against the phase quadrature it is fitted to,
-and compiled Functions with their Jacobians (vifs_sym.cache.compile_function(derivatives=True))
-against CasADi's own derivatives."""
+and compiled Functions with their derivatives (vifs_sym.cache.compile_function(derivatives=True))
+against CasADi's own."""
 
 import casadi as ca
 import numpy as np
@@ -95,7 +95,7 @@ def test_the_fit_is_kept_and_reused(blowfly, tmp_path, monkeypatch):
     assert np.allclose(a.coef, c.coef)
 
 
-def test_compiled_jacobian_is_casadis(tmp_path, monkeypatch):
+def test_compiled_derivatives_are_casadis(tmp_path, monkeypatch):
     monkeypatch.setenv("VIFS_CACHE_DIR", str(tmp_path))
     x, z = ca.SX.sym("x", 3), ca.SX.sym("z", 2)
     f = ca.Function("jac_check", [x, z], [ca.vertcat(ca.sin(x[0]) * z[1], x[1] * x[2] ** 2,
@@ -107,3 +107,10 @@ def test_compiled_jacobian_is_casadis(tmp_path, monkeypatch):
     J = [ca.Function("J", [X, Z], [ca.jacobian(fn.map(4)(X, Z), ca.veccat(X, Z))])(*args)
          for fn in (f, fc)]
     assert float(ca.mmax(ca.fabs(J[0] - J[1]))) < 1e-12
+    # the Lagrangian's Hessian, as an NLP asks for it (forward over reverse, through the
+    # library's adj1_ and jac_adj1_), against CasADi's own differentiation of the SX Function
+    lam = np.random.default_rng(1).normal(size=(3, 4))
+    H = [ca.Function("H", [X, Z], [ca.hessian(ca.sum1(ca.sum2(ca.DM(lam) * fn.map(4)(X, Z))),
+                                              ca.veccat(X, Z))[0]])(*args) for fn in (f, fc)]
+    assert float(ca.mmax(ca.fabs(H[0] - H[1]))) < 1e-12
+    assert float(ca.mmax(ca.fabs(H[0]))) > 0.1

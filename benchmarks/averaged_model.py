@@ -60,9 +60,9 @@ The located model (n = 16, 24, 32) is timed the same way, its rule a parameter p
 wrench as a polynomial of each degree, fitted to 256-phase means as the maneuvers fit it) over
 its own box, the maneuvers' envelope (FitBox.for_maneuvers: each velocity component within
 0.5 L f, each rate within the maneuvers' 0.2 rad per wingbeat, amplitude -50..+85 deg, offset
-+-15 deg, angle of attack -40..+50 deg, rotation timing +-20 deg), against the --reference-phase rule at --points
-points not fitted at, with the 16- and 512-phase uniform rules on the same points; and the
-cost of its dynamics interpreted and compiled with derivatives as above.
++-15 deg, angle of attack -40..+50 deg, rotation timing +-20 deg), against the
+--reference-phase rule at --points points not fitted at, with the 16- and 512-phase uniform
+rules on the same points; and the cost of its dynamics interpreted and compiled, as above.
 The placement of the nodes does not change the cost: a quadrature of n nodes costs n model
 evaluations and the same derivative graph. Compiling takes ~10-20 s per function and n = 16
 (once; cached in VIFS_CACHE_DIR); --compile chooses the n that are compiled.

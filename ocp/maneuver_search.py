@@ -120,7 +120,7 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
                 failed, step = m, max(1, step // 2)
         shorter_failed = n - 1 == failed
     # the corrected problem; 1, 3, 7, 15 wingbeats more while it has no solution (at the
-    # edge the 128-phase model can need several more than the NLP's own quadrature)
+    # edge the reference model can need several more than the NLP's own quadrature)
     first_n, tries = n, [n + k for k in (0, 1, 3, 7, 15) if n + k <= n_max]
     for i, n in enumerate(tries):
         try:

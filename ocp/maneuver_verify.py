@@ -1,9 +1,10 @@
 """Checks of an optimal maneuver outside the optimiser.
 
 The per-wingbeat inputs are re-simulated on the averaged plant with the reference quadrature
-(n_reference phases, eight times the NLP's) by the RK4 integrator (vifs_sym.integrators.
-Simulator), the actuator input is recomputed over 256 phases of every wingbeat at the body
-states along the trajectory, and the stroke reach and the parameter ranges are checked.
+(n_reference phases, 512 by default: 32 times the NLP's) by the RK4 integrator
+(vifs_sym.integrators.Simulator), the actuator input is recomputed over 256 phases of every
+wingbeat at the body states along the trajectory, and the stroke reach and the parameter ranges
+are checked.
 """
 
 from __future__ import annotations

@@ -210,7 +210,8 @@ class FittedWrench:
             if fn is None or fn.size2_in(0) != k:
                 fn = self.full.function.map(k, "thread", max(1, os.cpu_count() or 1))
             X = np.zeros((BODY.size, len(b)))
-            X[BODY.indices("velocity")], X[BODY.indices("angular_velocity")] = b[:, :3].T, b[:, 3:6].T
+            X[BODY.indices("velocity")] = b[:, :3].T
+            X[BODY.indices("angular_velocity")] = b[:, 3:6].T
             U = self.controls.kinematics(b[:, 6:]).T
             T = np.tile(np.arange(n_phase) / (n_phase * f), len(b))
             res = fn.call({"x": np.repeat(X, n_phase, 1), "u": np.repeat(U, n_phase, 1),

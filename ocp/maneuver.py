@@ -63,7 +63,6 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -361,14 +360,13 @@ class ManeuverProblem:
     def _compile(self):
         """The NLP's model Functions (dynamics, torque samples) as C with their first and
         second derivatives (vifs_sym.cache.compile_function(derivatives=True), -O1: as fast
-        here as -O3 in a fraction of the compile time), two compilers at once. At a maneuver's
-        collocation points their Jacobians are ~12x and their Lagrangian Hessians 5-7x
-        faster than CasADi's virtual machine, the same numbers to round-off."""
-        fns = [self.f, *self.torque]
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            done = list(pool.map(lambda fn: compile_function(fn, ("-O1",), derivatives=True),
-                                 fns))
-        self.f, self.torque = done[0], done[1:]
+        here as -O3 in a fraction of the compile time). At a maneuver's collocation points
+        their Jacobians are ~12x and their Lagrangian Hessians 5-7x faster than CasADi's
+        virtual machine, the same numbers to round-off. One after the other: CasADi's
+        symbolic differentiation is not thread-safe (two threads making Jacobians at once
+        crashed the process)."""
+        fns = [compile_function(fn, ("-O1",), derivatives=True) for fn in [self.f, *self.torque]]
+        self.f, self.torque = fns[0], fns[1:]
 
     # --- the plant ------------------------------------------------------------------------
 

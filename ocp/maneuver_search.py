@@ -38,7 +38,7 @@ def resample(x_old: np.ndarray, z_old: np.ndarray, T_old: float, n: int):
 
 
 def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_max: int = 400,
-                 time_iter: int = 200, verify: bool = True) -> ManeuverResult:
+                 time_iter: int = 800, verify: bool = True) -> ManeuverResult:
     """The maneuver in the fewest whole wingbeats inside every limit, flown with minimum
     effort.
 
@@ -47,11 +47,15 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
     2. The free-time problem from it: the horizon T (wingbeats) over N = n_guess equal
        control intervals, minimised, within time_iter IPOPT iterations. Converged, T* is
        the minimum time of the averaged model and n = ceil(T*); the time-optimal controls
-       of a turn ride the torque, rate and tilt bounds at once and IPOPT may not converge
-       in the budget, and then its last feasible T is only an upper bound, as is n_guess
-       if no feasible T came out.
-    3. The minimum-effort maneuver in n whole wingbeats with the quadrature and torque
-       corrections (n + 1, n + 3, n + 7, n + 15 while that has no solution).
+       of a turn ride the torque, rate and tilt bounds at once, and IPOPT needs hundreds
+       of iterations (the 33 mm hop 371, the 90 deg turn 487: hence the budget of 800,
+       affordable with the compiled derivatives); where it does not converge its last
+       feasible T is only an upper bound, as is n_guess if no feasible T came out. T* is
+       the NLP model's (n_phase phases): at a fast turn the corrected model needs more.
+    3. The minimum-effort maneuver in n whole wingbeats, first with the NLP's own
+       quadrature from the stretched time-optimal path, then with the quadrature and
+       torque corrections from that optimum (n + 1, n + 3, n + 7, n + 15 while that has no
+       solution, each from the last optimum found).
     4. Where T* is not a converged minimum, before 3: fewer wingbeats with the NLP's own
        quadrature (quick), each started from the last maneuver found, in steps of 20 % of n
        halved after each failure down to one; n is then the fewest wingbeats for which
@@ -124,9 +128,18 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
     first_n, tries = n, [n + k for k in (0, 1, 3, 7, 15) if n + k <= n_max]
     for i, n in enumerate(tries):
         try:
-            # from the time-optimal path a feasible n converges in tens of iterations; one
-            # that takes more is at the edge, where n + 1 is the quicker answer
-            _, r = p.solve_nlp(man, n, "effort", resample(*path, n), max_iter=p.first_try_iter)
+            # first the NLP's own quadrature from the (stretched) time-optimal path, then the
+            # corrections from its optimum: a corrected solve started that close converges in
+            # tens of iterations, and one that takes more is at the edge, where n + 1 is the
+            # quicker answer
+            start = resample(*path, n)
+            if converged:
+                _, r = p.solve_nlp(man, n, "effort", start, max_iter=p.first_try_iter,
+                                   correct=False)
+                solves.append(nlp_stats(r, n, "effort"))
+                start = (body_states(r), r.u)
+                path = (*start, float(n))  # a feasible start for n + 1 if the corrections fail
+            _, r = p.solve_nlp(man, n, "effort", start, max_iter=p.first_try_iter)
             best = p.result(man, n, r, "effort", [nlp_stats(r, n, "effort")])
             break
         except OCPError as e:

@@ -6,10 +6,9 @@ angle of attack, rotation timing), the stroke and rotation shapes held at the ho
 default (model="quadrature") F is AveragedModel(insect, n_phase, ControlMap(u_hover)) of
 vifs_sym.averaging, n_phase quadrature phases at a frozen body state; model="fitted" puts in
 its place vifs_sym.fitted's polynomial of the mean wrench, fitted over the maneuvers' envelope:
-smooth where the quadrature's derivatives jump wherever a flow reversal crosses a node, and the
-free-horizon problem of the hop then converges, but it has spurious asymmetric optima (a
-straight climb that rolls; docs/design-notes.md, "Averaged model ... step 3"), so it is an
-option. Either way the NLP is corrected towards the n_reference-phase quadrature at its own
+smooth where the quadrature's derivatives jump wherever a flow reversal crosses a node, and it
+finds shorter turns, but it has spurious asymmetric optima (a straight climb that rolls;
+docs/design-notes.md, "Averaged model ... step 3"), so it is an option. Either way the NLP is corrected towards the n_reference-phase quadrature at its own
 solution, and its model Functions run as compiled C with their first and second derivatives
 (compiled=True). The hover trim comes in as arguments (ocp never imports
 analysis): ocp.trim.hover_trim computes it.
@@ -268,7 +267,7 @@ class ManeuverProblem:
         envelope, whose velocities and controls the NLP then stays inside; the torque limit is
         sampled at the body at rest, the torque correction accounting for the body's motion).
         compiled: the NLP's model Functions as compiled C with their derivatives (_compile;
-        the first construction for a vehicle compiles them, ~30-60 s, kept in the cache)."""
+        the first construction for a vehicle compiles them, 60-80 s, kept in the cache)."""
         self.insect = insect
         self.u_hover = np.asarray(u_hover, float).ravel()
         self.x_hover = np.asarray(x_hover, float).ravel()
@@ -582,9 +581,10 @@ class ManeuverProblem:
           difference between the reference quadrature (n_reference phases) and the NLP's
           there at the last solution. At the end the collocation equations hold for the
           reference averaged model (zero-order correction: feasible for it, optimal up to the
-          derivative mismatch). The NLP's model is a few 1e-3 of the weight off the converged
-          means (fitted) or ~1e-2 (16 phases: the quadrature of a moving body converges only
-          like 1/n), the 512-phase reference ~2e-3. A correction that grows from one round
+          derivative mismatch). Over the maneuvers' envelope the NLP's model is ~7e-3 of the
+          weight RMS off the converged means (fitted) or ~1.4e-2 (16 phases: the quadrature
+          of a moving body converges only like 1/n), the 512-phase reference 1.5e-4 (1.6e-3
+          at most). A correction that grows from one round
           to the next is taken in part (halved each time it grows, down to 1/8): the
           reference's own small jumps move with the state.
         - torque: where a wingbeat's peak input over 256 phases along the trajectory

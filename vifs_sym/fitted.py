@@ -17,9 +17,9 @@ z components of an axial vector: w, the torque), so the mean wrench is
 in [-1, 1] over the box) by least squares on the rectangle-rule means (n_fit phases) at random
 points of the box: symmetric flight then has exactly no lateral wrench, as the full model has
 none (checked at construction: a preset that is not its own mirror image is refused). Its error
-against converged means is measured by benchmarks/averaged_model.py (--fitted); inside the box
-it is a few 1e-3 of the weight RMS where the 16-phase rule is 1e-2, and a polynomial has
-smooth derivatives. Outside the box it is not to be trusted: the maneuver NLP bounds the
+against converged means is measured by benchmarks/averaged_model.py (--fitted): over the
+maneuvers' box, degree 4, 7.3e-3 of the weight RMS (4.5e-2 at most) where the 16-phase rule is
+1.4e-2 (1.5e-1), and a polynomial has smooth derivatives. Outside the box it is not to be trusted: the maneuver NLP bounds the
 velocities and controls to the box (the rates already are).
 
 `FittedAveragedModel` is the averaged body dynamics with that wrench: the wingbeat mean of the

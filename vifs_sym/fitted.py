@@ -19,8 +19,9 @@ points of the box: symmetric flight then has exactly no lateral wrench, as the f
 none (checked at construction: a preset that is not its own mirror image is refused). Its error
 against converged means is measured by benchmarks/averaged_model.py (--fitted): over the
 maneuvers' box, degree 4, 7.3e-3 of the weight RMS (4.5e-2 at most) where the 16-phase rule is
-1.4e-2 (1.5e-1), and a polynomial has smooth derivatives. Outside the box it is not to be trusted: the maneuver NLP bounds the
-velocities and controls to the box (the rates already are).
+1.4e-2 (1.5e-1), and a polynomial has smooth derivatives. Outside the box it is not to be
+trusted: the maneuver NLP bounds the velocities and controls to the box (the rates already
+are).
 
 `FittedAveragedModel` is the averaged body dynamics with that wrench: the wingbeat mean of the
 full model's body derivative at a frozen body state is the body derivative under the mean wrench

@@ -147,8 +147,9 @@ def _figures(res, wall: float) -> dict:
 
 
 def resolves(ins, hop: dict, log) -> dict:
-    """Warm re-solves of the minimum-time hop's problem at its wingbeats: a smaller hop, and
-    a tighter tilt limit (a new NLP: the bounds are made into it), each from the hop's optimum."""
+    """Warm re-solves of the minimum-time hop's problem at its wingbeats, each from the hop's
+    optimum (its primal and dual values and corrections: ManeuverProblem.solve(warm=...)): a
+    smaller hop, and a tighter tilt limit (data of the same NLP)."""
     import math
 
     from ocp.maneuver import Maneuver
@@ -156,14 +157,13 @@ def resolves(ins, hop: dict, log) -> dict:
     problem, res = hop.pop("problem"), hop.pop("result")
     out = {}
     man = Maneuver.standard("hop", ins, 0.030)
-    wall, r = timed(lambda: problem.solve(man, res.n_beats, start=(res.x, res.z)))
+    wall, r = timed(lambda: problem.solve(man, res.n_beats, warm=res))
     out["size_33_to_30mm"] = _figures(r, wall)
     log(f"  re-solve, hop 30 mm in {res.n_beats} wingbeats from the 33 mm optimum: "
         f"{_line(out['size_33_to_30mm'])}")
     problem.max_tilt = math.radians(50)
-    problem._transcriptions.clear()  # the tilt bound is made into the NLP
     wall, r = timed(lambda: problem.solve(Maneuver.standard("hop", ins), res.n_beats,
-                                          start=(res.x, res.z)))
+                                          warm=res))
     out["max_tilt_60_to_50deg"] = _figures(r, wall)
     log(f"  re-solve, hop 33 mm, tilt within 50 deg: {_line(out['max_tilt_60_to_50deg'])}")
     return out

@@ -52,8 +52,9 @@ Constraints ("inside the input limits"):
   of the collocation point nearest to it in time, so the d points of a wingbeat share the
   phases. The samples start bounded by lim cos(pi / n), which would bound the peak of a
   sinusoid; the input has odd harmonics and the body moves within a wingbeat, so the torque
-  correction lowers the sample bound of each wingbeat whose peak over 256 phases along the
-  trajectory exceeds TORQUE_TARGET of the limit (see ManeuverProblem.solve_nlp);
+  correction moves the sample bound of each wingbeat that the bound holds, or whose peak over
+  256 phases along the trajectory exceeds TORQUE_TARGET of the limit, to where that peak is
+  at the target (see ManeuverProblem.solve_nlp);
 - roll and pitch within max_tilt of the hover attitude (away from the pitch singularity at 90
   deg), and the body rates within max_turn_per_beat rad per wingbeat, where averaging over a
   frozen body state holds.
@@ -93,6 +94,11 @@ TORQUE_OUTPUTS = "actuator_torque"
 TORQUE_LIMIT = "actuator torque limit"  # the NLP's torque-sample constraints
 # the torque correction aims each wingbeat's true peak input at this fraction of the limit
 TORQUE_TARGET = 0.999
+# ... and is settled once the peak of every wingbeat that its samples' bound holds is within
+# this fraction of it: the peak nears the target without reaching it exactly (the 33 mm hop
+# in 21 wingbeats: 0.99905, 0.99902, 0.99900... of the limit in rounds 5-8, which, asked to
+# reach it, ran to max_corrections with the quadrature settled to 3e-6)
+TORQUE_SETTLED = 5e-4
 # the body-state blocks as the reports name them, with their SI units
 GROUPS = {"position": ("position", "m"), "attitude": ("attitude", "rad"),
           "velocity": ("velocity", "m_per_s"), "angular_velocity": ("rate", "rad_per_s")}
@@ -180,6 +186,9 @@ class ManeuverResult:
     solves: list = field(default_factory=list)  # every NLP solved on the way (stats)
     verification: dict = field(default_factory=dict)
     minimum_time: dict | None = None
+    # the NLP's last solution (ocp.collocation.CollocationResult: primal and dual values, the
+    # corrections): what ManeuverProblem.solve(warm=...) re-solves from; not in to_dict
+    nlp: object = field(default=None, repr=False)
 
     @property
     def duration(self) -> float:
@@ -523,17 +532,6 @@ class ManeuverProblem:
         stroke = (ca.Function("stroke", [xs, z, t], [self.stroke(xs[:BODY.size], z, t)])
                   if elastic else self.stroke)
         oc.add_path("stroke mechanical limit", stroke, -np.inf, self.stroke_max, points=[d])
-        D = np.r_[self.scale, 1.0] if elastic else self.scale
-        lo, hi = np.full(nx, -np.inf), np.full(nx, np.inf)
-        tilt = BODY.indices(["roll", "pitch"])
-        lo[tilt], hi[tilt] = self.x_hover[tilt] - self.max_tilt, self.x_hover[tilt] + self.max_tilt
-        rate = BODY.indices("angular_velocity")
-        lo[rate], hi[rate] = -self.max_rate / D[rate], self.max_rate / D[rate]
-        speed = BODY.indices("velocity")  # the fitted model's box (unbounded otherwise)
-        lo[speed], hi[speed] = -self.max_speed / D[speed], self.max_speed / D[speed]
-        if elastic:
-            lo[-1], hi[-1] = 0.1, 10.0
-        oc.set_bounds(x=(lo, hi), u=(self.z_lo, self.z_hi))
         X, Z, T = ca.SX.sym("x", nx), ca.SX.sym("z", len(CONTROLS)), ca.SX.sym("t")
         effort = ca.sumsqr(Z - ca.DM(self.z_hover))
         # time and peak torque are the objectives there; a small effort term makes the
@@ -551,6 +549,7 @@ class ManeuverProblem:
                   sample_bound, horizon_bounds):
         """The maneuver's data in its NLP: end states, horizon bounds, quadrature bias (n d,
         12) and the torque samples' bound per wingbeat (n,)."""
+        oc.set_bounds(x=self.state_bounds(problem == "peak torque"), u=(self.z_lo, self.z_hi))
         x0 = self.x_hover / self.scale
         xT = man.end_state(self.x_hover) / self.scale
         if problem == "peak torque":  # the bound s: free in [0.1, 10], constant in time
@@ -562,6 +561,25 @@ class ManeuverProblem:
         if problem == "time":
             oc.set_horizon_bounds(*horizon_bounds)
         oc.set_parameters(point=bias)
+
+    def state_bounds(self, elastic: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The scaled states' bounds: roll and pitch within max_tilt of hover, the rates within
+        max_rate, the velocities within max_speed (the fitted model's box; unbounded
+        otherwise); elastic: and the torque bound s of the peak-torque problem in [0.1, 10].
+        Data of the NLP (solver arguments), so a change of these limits re-solves the same
+        NLP warm."""
+        D = np.r_[self.scale, 1.0] if elastic else self.scale
+        nx = D.size
+        lo, hi = np.full(nx, -np.inf), np.full(nx, np.inf)
+        tilt = BODY.indices(["roll", "pitch"])
+        lo[tilt], hi[tilt] = self.x_hover[tilt] - self.max_tilt, self.x_hover[tilt] + self.max_tilt
+        rate = BODY.indices("angular_velocity")
+        lo[rate], hi[rate] = -self.max_rate / D[rate], self.max_rate / D[rate]
+        speed = BODY.indices("velocity")
+        lo[speed], hi[speed] = -self.max_speed / D[speed], self.max_speed / D[speed]
+        if elastic:
+            lo[-1], hi[-1] = 0.1, 10.0
+        return lo, hi
 
     def quadrature_bias(self, r, n: int) -> np.ndarray:
         """(n d, 12): the reference averaged dynamics (n_reference phases) less the NLP's
@@ -575,7 +593,7 @@ class ManeuverProblem:
         return ref - lo
 
     def solve_nlp(self, man: Maneuver, n: int, problem: str, start=None, max_iter=None,
-                  correct: bool = True, horizon_bounds=None, T_guess=None):
+                  correct: bool = True, horizon_bounds=None, T_guess=None, warm=None):
         """Solve the NLP of (n, problem) for this maneuver; with correct=True (effort only),
         then correct it and re-solve warm until the corrections stop changing:
         - quadrature: the dynamics' parameter at each collocation point becomes the
@@ -588,20 +606,30 @@ class ManeuverProblem:
           at most). A correction that grows from one round
           to the next is taken in part (halved each time it grows, down to 1/8): the
           reference's own small jumps move with the state.
-        - torque: where a wingbeat's peak input over 256 phases along the trajectory
-          (trajectory_torque_ratio) exceeds the limit, that wingbeat's bound on the samples
-          is lowered by the excess. The samples miss the peak by the harmonics of the input
-          waveform and by the body motion within the wingbeat; both are small and smooth, so
-          one or two rounds settle it.
+        - torque: each wingbeat whose samples' bound is active, or whose peak input over
+          256 phases along the trajectory (trajectory_torque_ratio) exceeds TORQUE_TARGET of
+          the limit, gets the bound at which that peak would be at the target if the samples
+          missed it by as much as now (target x sampled peak / true peak): lowered where
+          the peak is over, raised where a bound holds it below (the first bound, the
+          sinusoid's, is conservative). The samples miss the peak by the harmonics of the
+          input waveform and by the body motion within the wingbeat; both are small and
+          smooth, so a few rounds settle it: the peaks of the held wingbeats within
+          TORQUE_SETTLED of the target.
         Each round changes only the NLP's parameters and bounds: a warm re-solve of the same
         NLP by the same solver. After max_corrections rounds a peak input still over the
         limit is a failure (OCPError); a quadrature change still above correction_tol is
         accepted, and the verification's re-simulation on the reference model says what it
-        leaves. Returns (the Collocation, its last CollocationResult)."""
-        x, z = start if start is not None else self.initial_guess(man, n)
-        xs = x / self.scale
-        if problem == "peak torque":
-            xs = np.c_[xs, np.full(n + 1, 1.0)]
+        leaves. warm: the last CollocationResult of an earlier solve of this (n, problem)
+        NLP (ManeuverResult.nlp) to start from instead of `start`: its primal and dual values,
+        its quadrature correction (its parameters) and its torque samples' bound, so a
+        re-solve after a change of the maneuver's size or of a limit takes a warm solve and
+        the correction rounds the change needs. Returns (the Collocation, its last
+        CollocationResult)."""
+        if warm is None:
+            x, z = start if start is not None else self.initial_guess(man, n)
+            xs = x / self.scale
+            if problem == "peak torque":
+                xs = np.c_[xs, np.full(n + 1, 1.0)]
         opts = {"mu_strategy": "adaptive", "max_iter": max_iter or self.max_iter}
         if problem == "time":
             # the time-optimal controls ride many constraints at once (torque, rates, tilt),
@@ -611,7 +639,13 @@ class ManeuverProblem:
                         acceptable_constr_viol_tol=1e-8)
         bias = np.zeros((n * self.degree, BODY.size))
         sample_bound = np.full(n, self.bound)
-        r, total = None, {"iterations": 0, "wall_s": 0.0, "build_s": 0.0, "solver_builds": 0}
+        if warm is not None:
+            if np.size(warm.p) != bias.size:
+                raise ValueError(f"warm: a solution of an NLP with {np.size(warm.p)} point "
+                                 f"parameters; the {n}-wingbeat one has {bias.size}")
+            bias = np.reshape(warm.p, bias.shape).copy()
+            sample_bound = np.array(warm.stats.get("torque_sample_bound", sample_bound), float)
+        r, total = warm, {"iterations": 0, "wall_s": 0.0, "build_s": 0.0, "solver_builds": 0}
         change, rounds, history, relax = math.inf, 0, [], 1.0
         correct = correct and problem == "effort"
         while True:
@@ -640,13 +674,19 @@ class ManeuverProblem:
                 break
             new = self.quadrature_bias(r, n)
             change = float(np.max(np.abs(new - bias)))
-            dense = self.trajectory_torque_ratio(self.result(man, n, r, problem, []))
-            excess = np.maximum(dense / TORQUE_TARGET, 1.0)
+            res = self.result(man, n, r, problem, [])
+            dense, sampled = self.trajectory_torque_ratio(res), res.torque_ratio
+            # the wingbeats whose samples' bound acts, and those over the target
+            held = (sampled >= sample_bound * (1 - 1e-3)) | (dense > TORQUE_TARGET)
+            off_target = np.abs(dense[held] / TORQUE_TARGET - 1)
             history.append({"quadrature_change": change,
-                            "peak_torque_ratio": float(dense.max())})
+                            "peak_torque_ratio": float(dense.max()),
+                            "held_wingbeats": int(held.sum()),
+                            "held_off_target": float(off_target.max(initial=0.0))})
             inside = dense.max() <= 1.0  # the correction aims at TORQUE_TARGET, for margin
-            if inside and (change < self.correction_tol and excess.max() <= 1.0
-                           or rounds >= self.max_corrections):
+            at_target = off_target <= TORQUE_SETTLED
+            settled = change < self.correction_tol and bool(np.all(at_target))
+            if inside and (settled or rounds >= self.max_corrections):
                 break  # an unsettled quadrature shows in the verification's re-simulation
             if rounds >= self.max_corrections:
                 err = OCPError(
@@ -664,7 +704,13 @@ class ManeuverProblem:
             if len(history) > 1 and change > history[-2]["quadrature_change"]:
                 relax = max(0.125, relax / 2)
             bias, rounds = bias + relax * (new - bias), rounds + 1
-            sample_bound = sample_bound / excess
+            # each held wingbeat's bound where its true peak would be at the target if the
+            # samples fall short of the peak as much as now: lowered where the peak is over,
+            # raised where the first bound (the sinusoid's), one from an earlier round or a
+            # warm start holds it below (the samples never exceed the peak: the bound stays
+            # at most the target)
+            sample_bound = np.where(held, TORQUE_TARGET * sampled / np.maximum(dense, 1e-9),
+                                    sample_bound)
         r.stats.update(total, corrections=rounds,
                        quadrature_residual=change if correct else None,
                        correction_history=history,
@@ -703,7 +749,7 @@ class ManeuverProblem:
             objective=problem, t=np.arange(n + 1) / self.frequency, x=x, xc=xc, tau=self.tau,
             z=z, u=self.kinematics(z), cost=r.cost, torque_ratio=per_point.max(axis=1),
             peak_torque_bound=self.bound, torque_limit=self.limit, residuals=r.residuals,
-            solves=solves)
+            solves=solves, nlp=r)
         if problem == "peak torque":
             res.minimum_time = {"peak_torque_ratio_needed": float(r.x[0, BODY.size])}
         return res
@@ -721,9 +767,16 @@ class ManeuverProblem:
                 f"with unlimited actuator torque: {self.explain(e)}", e.result) from e
         return self.result(man, n, r, "peak torque", [nlp_stats(r, n, "peak torque")])
 
-    def solve(self, man: Maneuver, n_beats: int, start=None) -> ManeuverResult:
+    def solve(self, man: Maneuver, n_beats: int, start=None,
+              warm: ManeuverResult | None = None) -> ManeuverResult:
         """The minimum-effort maneuver in n_beats wingbeats, inside every limit (not yet
         verified: ocp.maneuver_verify.verify).
+
+        warm: an earlier minimum-effort result of this problem in the same number of
+        wingbeats, to re-solve from after a change of the maneuver (its size) or of a limit
+        (max_tilt, the control ranges): the NLP starts from that optimum's primal and dual
+        values and its corrections (solve_nlp's warm), the interactive loop of designing a
+        maneuver. start: states (n+1, 12) SI and controls (n, 8) to start from otherwise.
 
         The effort problem is tried first with a budget of first_try_iter IPOPT iterations.
         If it finds nothing, the elastic problem (peak input minimised) says whether the torque
@@ -734,8 +787,14 @@ class ManeuverProblem:
             raise ValueError(f"n_beats = {n_beats}; expected >= 1")
         self.check_hover()
         self.check_turn(man, n_beats)
+        if warm is not None and (warm.n_beats != n_beats or warm.objective != "effort"
+                                 or warm.nlp is None):
+            raise ValueError(f"warm: a result of the {warm.objective} problem in "
+                             f"{warm.n_beats} wingbeats; expected a minimum-effort result of "
+                             f"this problem in {n_beats}")
         try:
-            _, r = self.solve_nlp(man, n_beats, "effort", start, max_iter=self.first_try_iter)
+            _, r = self.solve_nlp(man, n_beats, "effort", start, max_iter=self.first_try_iter,
+                                  warm=None if warm is None else warm.nlp)
         except OCPError as e:
             solves = [getattr(e, "stats", {})]
             el = self.peak_torque_needed(man, n_beats, start)

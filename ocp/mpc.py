@@ -31,12 +31,12 @@ of iterations on it). The constraints on v_j and the torque are affine in (e_0, 
 optimum when none is active. The unknowns are scaled by each axis's size (ocp.lqr.AXIS_SCALES)
 and the torques by the limit, so every number OSQP sees is O(1).
 
-It is stated once with cvxpy (Parameters e_0 and the torque rows' bound; DPP), which checks it is a convex QP and
-canonicalises it; the canonical data is affine in the parameters, so its maps are taken once at
-construction, and in the loop only the constraint bounds change: OSQP's own `update` and
-`solve`, warm-started from the previous wingbeat's solution (cvxpy's per-solve overhead would
-exceed the solve). `solve_cvxpy()` solves the same problem through cvxpy (another solver), as
-the reference the tests compare with.
+It is stated once with cvxpy (Parameters e_0 and the torque rows' bound; DPP), which checks
+it is a convex QP and canonicalises it; the canonical data is affine in the parameters, so its
+maps are taken once at construction, and in the loop only the constraint bounds change: OSQP's
+own `update` and `solve`, warm-started from the previous wingbeat's solution (cvxpy's
+per-solve overhead would exceed the solve). `solve_cvxpy()` solves the same problem through
+cvxpy (another solver), as the reference the tests compare with.
 """
 
 from __future__ import annotations

@@ -121,6 +121,33 @@ def test_correction_rounds_resolve_one_nlp(problem, hop):
     assert np.any(oc.p_point != 0)  # the last round's quadrature bias is in it
 
 
+def test_warm_resolve_after_a_change_of_size_and_of_a_limit(problem, hop, blowfly, trim):
+    """The design loop: the 33 mm hop re-solved warm (its primal-dual optimum and corrections)
+    for 30 mm finds the optimum a cold solve of the 30 mm hop finds; a tighter tilt limit is
+    data of the same NLP (no new transcription) and holds in the re-solved maneuver."""
+    small = Maneuver.standard("hop", blowfly, 0.030)
+    warm = problem.solve(small, 40, warm=hop)
+    cold = problem.solve(small, 40)
+    _report("hop 30 mm, warm from 33 mm", warm)
+    _report("hop 30 mm, cold", cold)
+    np.testing.assert_allclose(warm.x[-1], small.end_state(trim.x), atol=1e-9)
+    assert warm.cost == pytest.approx(cold.cost, rel=1e-3)
+    np.testing.assert_allclose(warm.z, cold.z, atol=2e-3)
+    tilt = np.abs(BODY.get(hop.x, "roll") - BODY.get(trim.x, "roll")).max()
+    before, problem.max_tilt = problem.max_tilt, 0.8 * tilt
+    try:
+        tight = problem.solve(Maneuver.standard("hop", blowfly), 40, warm=hop)
+        assert problem.transcription(40, "effort").transcriptions == 1
+        roll = np.abs(BODY.get(tight.xc.reshape(-1, BODY.size), "roll")
+                      - BODY.get(trim.x, "roll"))
+        assert roll.max() <= 0.8 * tilt + 1e-7
+        assert roll.max() >= 0.8 * tilt - 1e-4  # it binds
+    finally:
+        problem.max_tilt = before
+    with pytest.raises(ValueError, match="effort problem in 40 wingbeats"):
+        problem.solve(small, 41, warm=hop)
+
+
 def test_minimum_time_climb(problem, climb, blowfly):
     """Minimum time: the free-time problem converges to T*, the maneuver is flown in
     n = ceil(T*) whole wingbeats (n - 1 < T* is too short for the averaged model), and the

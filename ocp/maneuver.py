@@ -700,9 +700,12 @@ class ManeuverProblem:
                              f"({total['wall_s']:.1f} s)")
                 raise err
             # a correction that grows is overshooting (the reference's own small jumps move
-            # with the state): take half of it, then a quarter, and so on
-            if len(history) > 1 and change > history[-2]["quadrature_change"]:
-                relax = max(0.125, relax / 2)
+            # with the state): take half of it, then a quarter, and so on; one that shrinks
+            # is taken whole again step by step (held at a half, a fixed-point iteration that
+            # has settled still only halves its distance each round)
+            if len(history) > 1:
+                grew = change > history[-2]["quadrature_change"]
+                relax = max(0.125, relax / 2) if grew else min(1.0, 2 * relax)
             bias, rounds = bias + relax * (new - bias), rounds + 1
             # each held wingbeat's bound where its true peak would be at the target if the
             # samples fall short of the peak as much as now: lowered where the peak is over,

@@ -4,9 +4,11 @@ The horizon T (wingbeats) is a decision variable over N equal control intervals 
 (the free-horizon NLP of ManeuverProblem); T* is the minimum time of the averaged model. The
 kinematics can change only at wingbeat boundaries, so the maneuver is then flown in
 n = ceil(T*) whole wingbeats at minimum effort, with the quadrature and torque corrections; if
-that has no solution, n + 1, n + 3, n + 7, n + 15. Where the free-horizon problem does not
-converge (hop, turn: the time-optimal maneuver rides the torque, rate and tilt bounds at once),
-a shortening search in whole wingbeats with the NLP's own quadrature stands in for it. T* is a
+that has no solution, n + 1, n + 3, n + 7, n + 15, and the gap between the last without and
+the first with a solution bisected (at a fast turn the corrected model needs several more
+wingbeats than the NLP's own quadrature says). Where the free-horizon problem does not
+converge (the time-optimal maneuver rides the torque, rate and tilt bounds at once), a
+shortening search in whole wingbeats with the NLP's own quadrature stands in for it. T* is a
 local optimum of a nonconvex problem: n is minimal for the solutions IPOPT finds, not a global
 certificate.
 """
@@ -55,7 +57,9 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
     3. The minimum-effort maneuver in n whole wingbeats, first with the NLP's own
        quadrature from the stretched time-optimal path, then with the quadrature and
        torque corrections from that optimum (n + 1, n + 3, n + 7, n + 15 while that has no
-       solution, each from the last optimum found).
+       solution, each from the last optimum found); where that leaves a gap between the most
+       wingbeats without a solution and the fewest with one, bisected, each try stretched
+       from the shortest solution, so that one wingbeat less had none.
     4. Where T* is not a converged minimum, before 3: fewer wingbeats with the NLP's own
        quadrature (quick), each started from the last maneuver found, in steps of 20 % of n
        halved after each failure down to one; n is then the fewest wingbeats for which
@@ -123,33 +127,54 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
                 solves.append(getattr(e, "stats", {}))
                 failed, step = m, max(1, step // 2)
         shorter_failed = n - 1 == failed
+
+    def corrected(n, path, uncorrected_first):
+        """The corrected minimum-effort maneuver in n wingbeats from a path stretched to n:
+        first the NLP's own quadrature from it, then the corrections from that optimum (a
+        corrected solve started that close converges in tens of iterations; one that takes
+        more is at the edge, where another n is the quicker answer). (result, the path
+        reached, for the next try)"""
+        start = resample(*path, n)
+        if uncorrected_first:
+            _, r = p.solve_nlp(man, n, "effort", start, max_iter=p.first_try_iter,
+                               correct=False)
+            solves.append(nlp_stats(r, n, "effort"))
+            start = (body_states(r), r.u)
+            path = (*start, float(n))  # a feasible start for the next n if this one fails
+        try:
+            _, r = p.solve_nlp(man, n, "effort", start, max_iter=p.first_try_iter)
+        except OCPError as e:
+            e.path = path
+            raise
+        return p.result(man, n, r, "effort", [nlp_stats(r, n, "effort")]), path
+
     # the corrected problem; 1, 3, 7, 15 wingbeats more while it has no solution (at the
     # edge the reference model can need several more than the NLP's own quadrature)
     first_n, tries = n, [n + k for k in (0, 1, 3, 7, 15) if n + k <= n_max]
+    failed = first_n - 1  # the most wingbeats tried without a solution
     for i, n in enumerate(tries):
         try:
-            # first the NLP's own quadrature from the (stretched) time-optimal path, then the
-            # corrections from its optimum: a corrected solve started that close converges in
-            # tens of iterations, and one that takes more is at the edge, where n + 1 is the
-            # quicker answer
-            start = resample(*path, n)
-            if converged:
-                _, r = p.solve_nlp(man, n, "effort", start, max_iter=p.first_try_iter,
-                                   correct=False)
-                solves.append(nlp_stats(r, n, "effort"))
-                start = (body_states(r), r.u)
-                path = (*start, float(n))  # a feasible start for n + 1 if the corrections fail
-            _, r = p.solve_nlp(man, n, "effort", start, max_iter=p.first_try_iter)
-            best = p.result(man, n, r, "effort", [nlp_stats(r, n, "effort")])
+            best, _ = corrected(n, path, converged)
             break
         except OCPError as e:
             solves.append(getattr(e, "stats", {}))
+            path = getattr(e, "path", path)
             if i == len(tries) - 1:
                 raise ManeuverError(
                     f"{p.insect.name}: no {man.describe()} found in {first_n} to {n} "
                     f"wingbeats with the {p.n_reference}-phase correction: "
                     f"{p.explain(e)}", e.result) from e
-            shorter_failed = True
+            shorter_failed, failed = True, n
+    # a gap between the last failure and the solution: bisect it, each try from the shortest
+    # solution so far, so that n is within one wingbeat of the fewest that have one
+    while n - failed > 1:
+        m = (n + failed) // 2
+        try:
+            best, _ = corrected(m, (best.x, best.z, float(n)), uncorrected_first=False)
+            n = m
+        except OCPError as e:
+            solves.append(getattr(e, "stats", {}))
+            failed = m
     if verify:
         verify_result(p, best)
     best.solves = solves + best.solves
@@ -160,7 +185,7 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
         "minimum_time_s": T_star / p.frequency if converged else None,
         "time_upper_bound_beats": None if converged else T_star,
         "control_intervals": N, "hover_torque_ratio": p.hover_torque_ratio,
-        "one_wingbeat_less": ("excluded by T*" if converged else
+        "one_wingbeat_less": ("excluded by T*" if converged and n == first_n else
                               "no solution found" if shorter_failed else "not tried"),
         "definition": "T*: the least horizon of the averaged model with the controls held "
                       "over N equal intervals; flown in n = ceil(T*) whole wingbeats (or the "

@@ -594,9 +594,8 @@ class ManeuverProblem:
 
     def solve_nlp(self, man: Maneuver, n: int, problem: str, start=None, max_iter=None,
                   correct: bool = True, horizon_bounds=None, T_guess=None, warm=None):
-        """Solve the NLP of (n, problem) for this maneuver; with correct=True (effort; the
-        time problem's quadrature only, since its intervals are not wingbeats), then correct
-        it and re-solve warm until the corrections stop changing:
+        """Solve the NLP of (n, problem) for this maneuver; with correct=True (effort only),
+        then correct it and re-solve warm until the corrections stop changing:
         - quadrature: the dynamics' parameter at each collocation point becomes the
           difference between the reference quadrature (n_reference phases) and the NLP's
           there at the last solution. At the end the collocation equations hold for the
@@ -648,9 +647,7 @@ class ManeuverProblem:
             sample_bound = np.array(warm.stats.get("torque_sample_bound", sample_bound), float)
         r, total = warm, {"iterations": 0, "wall_s": 0.0, "build_s": 0.0, "solver_builds": 0}
         change, rounds, history, relax = math.inf, 0, [], 1.0
-        correct = correct and problem in ("effort", "time")
-        # the time problem's intervals are not wingbeats: its torque samples keep their bound
-        correct_torque = problem == "effort"
+        correct = correct and problem == "effort"
         while True:
             oc = self.transcription(n, problem)
             self._set_data(oc, man, n, problem, bias, sample_bound, horizon_bounds)
@@ -677,18 +674,13 @@ class ManeuverProblem:
                 break
             new = self.quadrature_bias(r, n)
             change = float(np.max(np.abs(new - bias)))
-            if correct_torque:
-                res = self.result(man, n, r, problem, [])
-                dense, sampled = self.trajectory_torque_ratio(res), res.torque_ratio
-            else:
-                dense = sampled = np.zeros(n)
+            res = self.result(man, n, r, problem, [])
+            dense, sampled = self.trajectory_torque_ratio(res), res.torque_ratio
             # the wingbeats whose samples' bound acts, and those over the target
-            held = ((sampled >= sample_bound * (1 - 1e-3)) | (dense > TORQUE_TARGET)
-                    if correct_torque else np.zeros(n, bool))
+            held = (sampled >= sample_bound * (1 - 1e-3)) | (dense > TORQUE_TARGET)
             off_target = np.abs(dense[held] / TORQUE_TARGET - 1)
             history.append({"quadrature_change": change,
-                            "peak_torque_ratio": float(dense.max()) if correct_torque
-                            else None,
+                            "peak_torque_ratio": float(dense.max()),
                             "held_wingbeats": int(held.sum()),
                             "held_off_target": float(off_target.max(initial=0.0))})
             inside = dense.max() <= 1.0  # the correction aims at TORQUE_TARGET, for margin

@@ -1,8 +1,7 @@
 """Minimum time: the maneuver in the fewest whole wingbeats inside every limit.
 
 The horizon T (wingbeats) is a decision variable over N equal control intervals and minimised
-(the free-horizon NLP of ManeuverProblem, its quadrature corrected towards the reference); T*
-is the minimum time of the averaged model. The
+(the free-horizon NLP of ManeuverProblem); T* is the minimum time of the averaged model. The
 kinematics can change only at wingbeat boundaries, so the maneuver is then flown in
 n = ceil(T*) whole wingbeats at minimum effort, with the quadrature and torque corrections; if
 that has no solution, n + 1, n + 3, n + 7, n + 15, and the gap between the last without and
@@ -53,13 +52,8 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
        of a turn ride the torque, rate and tilt bounds at once, and IPOPT needs hundreds
        of iterations (the 33 mm hop 371, the 90 deg turn 487: hence the budget of 800,
        affordable with the compiled derivatives); where it does not converge its last
-       feasible T is only an upper bound, as is n_guess if no feasible T came out.
-       Converged, the same problem is solved again, warm, with its quadrature corrected
-       towards the reference (solve_nlp's rounds; the torque samples keep their bound, the
-       intervals not being wingbeats), and T* is that one's: the NLP model's own
-       (n_phase phases) is far too short at a fast turn (the 90 deg turn: 15.7 wingbeats,
-       corrected 26.6), and stepping up from it through failed corrected solves took longer
-       than the rounds.
+       feasible T is only an upper bound, as is n_guess if no feasible T came out. T* is
+       the NLP model's (n_phase phases): at a fast turn the corrected model needs more.
     3. The minimum-effort maneuver in n whole wingbeats, first with the NLP's own
        quadrature from the stretched time-optimal path, then with the quadrature and
        torque corrections from that optimum (n + 1, n + 3, n + 7, n + 15 while that has no
@@ -95,21 +89,12 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
                     f"{p.insect.name}: no {man.describe()} found in up to {n_max} "
                     f"wingbeats: {p.explain(e)}", e.result) from e
             N = min(n_max, math.ceil(1.5 * N))
-    T_star, converged, T_nlp = float(N), False, None
-    horizon = (float(lowest), float(n_max))
+    T_star, converged = float(N), False
     try:
-        _, r = p.solve_nlp(man, N, "time", start, max_iter=time_iter, horizon_bounds=horizon,
-                           T_guess=float(N), correct=False)
+        _, r = p.solve_nlp(man, N, "time", start, max_iter=time_iter,
+                           horizon_bounds=(float(lowest), float(n_max)), T_guess=float(N))
         solves.append(nlp_stats(r, N, "time"))
         T_star, converged, path = r.T, True, (body_states(r), r.u, r.T)
-        T_nlp = T_star
-        try:  # the same problem with the quadrature corrected, warm from its optimum
-            _, r = p.solve_nlp(man, N, "time", max_iter=time_iter, horizon_bounds=horizon,
-                               warm=r)
-            solves.append(nlp_stats(r, N, "time"))
-            T_star, path = r.T, (body_states(r), r.u, r.T)
-        except OCPError as e:  # the NLP model's T* then
-            solves.append(getattr(e, "stats", {}))
     except OCPError as e:
         solves.append(getattr(e, "stats", {}))
         last = e.result
@@ -198,17 +183,14 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
         "time_problem_converged": converged,
         "minimum_time_beats": T_star if converged else None,
         "minimum_time_s": T_star / p.frequency if converged else None,
-        "minimum_time_nlp_quadrature_beats": T_nlp,
-        "minimum_time_corrected": converged and T_star != T_nlp,
         "time_upper_bound_beats": None if converged else T_star,
         "control_intervals": N, "hover_torque_ratio": p.hover_torque_ratio,
         "one_wingbeat_less": ("excluded by T*" if converged and n == first_n else
                               "no solution found" if shorter_failed else "not tried"),
         "definition": "T*: the least horizon of the averaged model with the controls held "
-                      "over N equal intervals, its quadrature corrected towards the reference "
-                      "(minimum_time_nlp_quadrature_beats: without the correction); flown in "
-                      "n = ceil(T*) whole wingbeats (or the next n that has a solution) at "
-                      "minimum effort; where T* did not converge, n is the fewest wingbeats "
-                      "with a solution found counting down",
+                      "over N equal intervals; flown in n = ceil(T*) whole wingbeats (or the "
+                      "next n that has a solution) at minimum effort; where T* did not "
+                      "converge, n is the fewest wingbeats with a solution found counting "
+                      "down",
     }
     return best

@@ -6,7 +6,8 @@ LQR everything between two wingbeats is a few constant matrices, so here the who
 CasADi Function of one closed-loop wingbeat, from the state at a wingbeat boundary to the next:
 
 1. the LQR command v = -K s from the filter's prior (or from the true deviation, feedback
-   "truth"; with integral action the position sum carried along as a state of its own), its control parameters z = z_orbit + M v clipped into the kinematic ranges and the
+   "truth"; with integral action the position sum carried along as a state of its own),
+   its control parameters z = z_orbit + M v clipped into the kinematic ranges and the
    stroke reach as ocp.design.DesignModel.feasible_command does (fmin/fmax), and where that
    clipped, v re-projected onto the axes (least squares, as ClosedLoop.fly);
 2. the plant's wingbeat: the RK4 steps of the Simulator's own step function (plant dynamics

@@ -54,8 +54,9 @@ def run_maneuver_study(insect: vs.Insect | str, kind: str, size: float | None = 
                        orbit: bool = True, steps_per_beat: int = 40, progress=None,
                        **problem_options) -> ManeuverReport:
     """kind: yaw | hop | climb | saccade (ocp.maneuver.Maneuver.standard; size in rad or m
-    overrides the default 90 deg or three wing lengths). n_beats None: minimum time. problem_options go to
-    ocp.maneuver.ManeuverProblem (n_phase, torque_phases, max_tilt, max_turn_per_beat, ...).
+    overrides the default 90 deg or three wing lengths). n_beats None: minimum time.
+    problem_options go to ocp.maneuver.ManeuverProblem (n_phase, torque_phases, max_tilt,
+    max_turn_per_beat, ...).
     progress: called as progress(IPOPT iterations so far, None, what runs now), after every
     IPOPT iteration and at each stage. Raises ocp.trim.TrimError (no hover) or
     ocp.maneuver.ManeuverError (no maneuver)."""
@@ -118,8 +119,8 @@ def format_maneuver(report: ManeuverReport) -> str:
     if "n_beats" in mt:
         if mt["time_problem_converged"]:
             lines.append(f"  minimum time          T* = {mt['minimum_time_beats']:.3f} wingbeats "
-                         f"({mt['control_intervals']} control intervals, free horizon): "
-                         f"one wingbeat less is too short")
+                         f"({mt['control_intervals']} control intervals, free horizon); "
+                         f"one wingbeat less: {mt['one_wingbeat_less']}")
         else:
             lines.append(f"  minimum time          the free-horizon problem did not converge "
                          f"(upper bound from it: {mt['time_upper_bound_beats']:.3g} wingbeats); "

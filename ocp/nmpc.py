@@ -130,6 +130,9 @@ class WingbeatPrediction:
         only = ca.Function(f"nmpc_wingbeat_{tag}", [X0, V, VP], [XV[:, -1]])
         self.single_jacobian = with_jac  # one node, uncompiled: for checks
         self._jac = _Mapped(with_jac.map(nj), compiled) if nj else None
+        # one node (the NMPC's feedback phase): the same library where nj == 1
+        self._jac1 = (None if not nj else self._jac if nj == 1 else
+                      _Mapped(with_jac.map(1), compiled))
         self._val = _Mapped(only.map(horizon), compiled)
 
     def values(self, X, V, VP) -> np.ndarray:
@@ -143,6 +146,11 @@ class WingbeatPrediction:
         n, nx, na = X.shape[0], self.nx, self.na
         J = J.reshape(self.jacobian_nodes, nx + 2 * na, nx)[:n].transpose(0, 2, 1)
         return J[:, :, :nx].copy(), J[:, :, nx:nx + na].copy(), J[:, :, nx + na:].copy()
+
+    def first_node(self, x, v, v_prev):
+        """(x(T) (nx,), its Jacobian (nx, nx + 2 na) in (x, v, v_prev)) at one node."""
+        F, J = self._jac1(x, v, v_prev)
+        return F[0].copy(), J.T.copy()
 
 
 def averaged_model(insect, n_phase: int, controls) -> AveragedModel:
@@ -237,6 +245,13 @@ class AveragedPrediction:
         Jp[:, self.wings, :] = self.W_p
         return Jx, Jv, Jp
 
+    def first_node(self, x, v, v_prev):
+        """As WingbeatPrediction.first_node, through the mapped calls (rows repeated)."""
+        X, V, VP = (np.repeat(np.asarray(a, float)[None], self.jacobian_nodes, axis=0)
+                    for a in (x, v, v_prev))
+        Jx, Jv, Jp = self.jacobians(X, V, VP)
+        return self.values(X, V, VP)[0], np.concatenate([Jx[0], Jv[0], Jp[0]], axis=1)
+
 
 class NonlinearMPC(Controller):
     """The real-time-iteration NMPC (module docstring). plan: an ocp.tracking.Plan to track
@@ -317,6 +332,9 @@ class NonlinearMPC(Controller):
                              [u, ca.densify(ca.jacobian(u, vs_)),
                               ca.densify(ca.jacobian(u, vps))])
         self._torque_n = _Mapped(torque.map(self.n_t), compiled) if self.n_t else None
+        # the first node's alone, from the estimate's previous command (the feedback phase)
+        self._torque_1 = ((self._torque_n if self.n_t == 1 else _Mapped(torque, compiled))
+                          if self.n_t else None)
         peak = ca.Function(f"nmpc_torque_peak_{design.insect.name}", [vs_, vps],
                            [ca.mmax(ca.fabs(tq.exact(vs_, vps)))])
         self._peak = _Mapped(peak, compiled)
@@ -345,7 +363,7 @@ class NonlinearMPC(Controller):
     # --- the QP's structure -----------------------------------------------------------------
 
     def _build_qp(self, options: dict):
-        ns, na, N, n_t = self.ns, self.na, self.N, self.n_t
+        ns, na, N, n_t, nx = self.ns, self.na, self.N, self.n_t, self.nx
         nk = len(self.keep)
         nu = [na + (1 if j < n_t else 0) for j in range(N)]
         ng = [8 + 4 + (nk if j < n_t else 0) for j in range(N)] + [0]
@@ -367,41 +385,81 @@ class NonlinearMPC(Controller):
             row += ng[j]
         self.n_con = row
         self.xo, self.uo, self.go, self.co, self.nu_stage, self.ng = xo, uo, go, co, nu, ng
-        nx = self.nx
+        # A's entries: constant (A0), or coef x one number of the source vector the
+        # preparation fills ([the nodes' Jacobians (N, nx, nJ), the torque rows' Jacobians
+        # in v and in v_prev as the mapped call writes them (n_t, na, nk) each, 0]); src -1
+        # where constant. One gather a wingbeat instead of a loop of block assignments
+        nJ = nx + 2 * na  # a node's Jacobian columns: (x, v, v_prev)
+        tv0 = N * nx * nJ
+        tp0 = tv0 + n_t * na * nk
+        self._src = np.zeros(tp0 + n_t * na * nk + 1)  # the last stays 0
+        self._src_J = self._src[:tv0].reshape(N, nx, nJ)
+        self._src_Tv = self._src[tv0:tp0]
+        self._src_Tp = self._src[tp0:-1]
         mask = np.zeros((self.n_con, self.n_var), bool)
-        for j in range(N):
-            g, x, u, xn = go[j], xo[j], uo[j], xo[j + 1]
-            mask[g:g + nx, x:x + ns] = True  # F's rows on xi_j (state and previous command)
-            mask[g:g + nx, u:u + na] = True  # on v_j
-            mask[g + nx + np.arange(na), u + np.arange(na)] = True  # previous <- v_j
-            mask[g + np.arange(ns), xn + np.arange(ns)] = True  # -I
-            c = co[j]
-            mask[c:c + 12, u:u + na] = True  # ranges and reach on v_j
-            if j < n_t:
-                prev = x + nx + np.arange(na)
-                mask[np.ix_(c + 12 + np.arange(nk), prev)] = True
-                mask[c + 12:c + 12 + nk, u:u + na] = True
-                mask[c + 12:c + 12 + nk, u + na] = True  # slack
-        # the constant part of A and of the variable bounds
         A0 = np.zeros((self.n_con, self.n_var))
+        src = np.full((self.n_con, self.n_var), -1)
+        # entry = src x m1 x m2 / m3, in the order of the block assignments this replaced
+        # (J D_col / D_row; sign / limit x T x D_col): the same numbers to the last bit, since
+        # the closed loop of the RTI amplifies a change in the last bit tenfold a wingbeat
+        m1, m2, m3 = (np.ones((self.n_con, self.n_var)) for _ in range(3))
         lbx0, ubx0 = np.full(self.n_var, -np.inf), np.full(self.n_var, np.inf)
-        Dv, Dp = self.Dv, self.Ds[nx:]
+        Dv, Dp, Dx = self.Dv, self.Ds[nx:], self.Ds[:nx]
+        ix, ia, ik = np.arange(nx), np.arange(na), np.arange(nk)
+        sg = self.sign / self.design.torque.limit
         for j in range(N):
-            g, u, xn, c = go[j], uo[j], xo[j + 1], co[j]
-            A0[g + nx + np.arange(na), u + np.arange(na)] = Dv / Dp  # previous <- v_j
+            g, x, u, xn, c = go[j], xo[j], uo[j], xo[j + 1], co[j]
+            block = (g + ix)[:, None]
+            node = j * nx * nJ + ix[:, None] * nJ  # row starts of node j's Jacobian
+            # F's rows on xi_j (state, previous command) and on v_j, scaled
+            src[block, x + ix] = node + ix
+            m1[block, x + ix], m3[block, x + ix] = Dx[None, :], Dx[:, None]
+            src[block, x + nx + ia] = node + nx + na + ia
+            m1[block, x + nx + ia], m3[block, x + nx + ia] = Dp[None, :], Dx[:, None]
+            src[block, u + ia] = node + nx + ia
+            m1[block, u + ia], m3[block, u + ia] = Dv[None, :], Dx[:, None]
+            mask[block, x + np.arange(ns)] = mask[block, u + ia] = True
+            A0[g + nx + ia, u + ia] = Dv / Dp  # previous <- v_j
             A0[g + np.arange(ns), xn + np.arange(ns)] = -1.0
-            A0[c:c + 8, u:u + na] = self.design.mixer * Dv[None, :]
-            A0[c + 8:c + 12, u:u + na] = self.reach_rows * Dv[None, :]
+            A0[c:c + 8, u:u + na] = self.design.mixer * Dv[None, :]  # ranges
+            A0[c + 8:c + 12, u:u + na] = self.reach_rows * Dv[None, :]  # stroke reach
+            mask[g + nx + ia, u + ia] = mask[g + np.arange(ns), xn + np.arange(ns)] = True
+            mask[c:c + 12, u:u + na] = True
             if j < n_t:
-                A0[c + 12:c + 12 + nk, u + na] = -1.0
-                lbx0[u + na] = 0.0  # the slack
+                rows = (c + 12 + ik)[:, None]
+                # the mapped torque Jacobians: column-major (nk, na) per node, side by side
+                src[rows, u + ia] = tv0 + (j * na + ia)[None, :] * nk + rows - c - 12
+                m1[rows, u + ia], m2[rows, u + ia] = sg[:, None], Dv[None, :]
+                src[rows, x + nx + ia] = tp0 + (j * na + ia)[None, :] * nk + rows - c - 12
+                m1[rows, x + nx + ia], m2[rows, x + nx + ia] = sg[:, None], Dp[None, :]
+                A0[c + 12 + ik, u + na] = -1.0  # the slack
+                mask[rows, u + ia] = mask[rows, x + nx + ia] = True
+                mask[c + 12 + ik, u + na] = True
+                lbx0[u + na] = 0.0
             if j:  # a trust region on later commands; the first's torque is checked exactly
                 lbx0[u:u + na], ubx0[u:u + na] = -self.max_step, self.max_step
         lbx0[:ns] = ubx0[:ns] = 0.0  # xi_0 is the estimate: the linearisation point itself
-        self._A0, self._lbx0, self._ubx0 = A0, lbx0, ubx0
         r, c = np.nonzero(mask.T)  # column-major: CasADi's nonzero order
         self._a_rows, self._a_cols = c, r
         self.A_sp = ca.Sparsity.triplet(self.n_con, self.n_var, c.tolist(), r.tolist())
+        a_src = src[c, r]
+        self._a_const = A0[c, r]
+        self._a_m = [m[c, r] for m in (m1, m2, m3)]
+        self._a_src = np.where(a_src < 0, len(self._src) - 1, a_src)
+        # the entries the first node's Jacobians and torque rows fill (_first_node)
+        first = (a_src >= 0) & (a_src < nx * nJ)
+        if n_t:
+            first |= (a_src >= tv0) & (a_src < tv0 + na * nk)
+            first |= (a_src >= tp0) & (a_src < tp0 + na * nk)
+        self._a_first = np.flatnonzero(first)
+        # where the preparation writes the gradient, the row bounds and reads the step
+        self._ix_x = np.array(xo)[:, None] + np.arange(ns)  # (N + 1, ns)
+        self._ix_u = np.array(uo)[:, None] + ia  # (N, na)
+        self._ix_s = np.array(uo[:n_t], int) + na  # the slacks
+        self._ix_gap = np.array(go)[:, None] + np.arange(ns)
+        self._ix_rng = np.array(co)[:, None] + np.arange(8)
+        self._ix_reach = np.array(co)[:, None] + 8 + np.arange(4)
+        self._ix_tq = (np.array(co[:n_t], int)[:, None] + 12 + ik).reshape(n_t, nk)
         # the Gauss-Newton Hessian: constant
         Hd = np.zeros((self.n_var, self.n_var))
         Qs = self.Ds[:, None] * self.Q * self.Ds[None, :]
@@ -425,9 +483,39 @@ class NonlinearMPC(Controller):
                           "res_m_max": 1e-7, **options}}
         self.solver = ca.conic("nmpc_qp", "hpipm", {"h": H.sparsity(), "a": self.A_sp}, opts)
         self.qp_options = opts
-        # (a FunctionBuffer of the conic, which would save the DM conversions (~1 ms a call
-        # for A's ~7000 nonzeros), made HPIPM fail on QPs the ordinary call solves in 8
-        # iterations, and one of an MX Function around it crashed the process: not used)
+        # The QP's data in NumPy arrays bound once to a FunctionBuffer of the conic: the
+        # ordinary call converted them to DM every wingbeat (~0.4 ms for A's ~7000 nonzeros,
+        # more than the rest of the assembly). Every input must be bound: an unbound one is
+        # a null pointer, which the conic reads as zeros (lbx = ubx = 0: HPIPM failed on QPs
+        # the ordinary call solved in 8 iterations) or crashes on. These arrays are written
+        # in place only (the buffer holds raw pointers into them)
+        g0 = np.zeros(self.n_var)
+        g0[self._ix_s] = self.slack_weight
+        lba0, uba0 = np.zeros(self.n_con), np.zeros(self.n_con)
+        lba0[self._ix_reach] = -np.inf
+        lba0[self._ix_tq] = -np.inf
+        self._g0, self._lba0, self._uba0 = g0, lba0, uba0
+        self._qp_in = {"h": np.array(H.nonzeros()), "g": g0.copy(),
+                       "a": self._a_const.copy(), "lba": lba0.copy(), "uba": uba0.copy(),
+                       "lbx": lbx0, "ubx": ubx0, "x0": np.zeros(self.n_var),
+                       "lam_x0": np.zeros(self.n_var), "lam_a0": np.zeros(self.n_con),
+                       "q": np.zeros(0), "p": np.zeros(0)}
+        S = self.solver
+        self._qp_out = {S.name_out(i): np.zeros(S.nnz_out(i)) for i in range(S.n_out())}
+        self._qp_buffer, self._qp_eval_bound = _bind_buffer(
+            S, [self._qp_in[S.name_in(i)] for i in range(S.n_in())],
+            [self._qp_out[S.name_out(i)] for i in range(S.n_out())])
+        self._qp_res = [memoryview(self._qp_out[S.name_out(i)]) for i in range(S.n_out())]
+
+    def _qp_eval(self):
+        """HPIPM on the bound QP data, the solution into self._qp_out. The conic's evaluation
+        does not keep the result pointers it is given: through a buffer bound once, only the
+        first call wrote its solution (CasADi 3.8, measured: later calls solved the new data,
+        by their iteration counts, and left the outputs as they were), so they are bound again
+        before each call."""
+        for i, res in enumerate(self._qp_res):
+            self._qp_buffer.set_res(i, res)
+        self._qp_eval_bound()
 
     # --- the real-time iteration ------------------------------------------------------------
 
@@ -491,22 +579,15 @@ class NonlinearMPC(Controller):
             Xb[j + 1, nx:] = Vb[j]
         return Xb, Vb
 
-    def iterate(self, xi0: np.ndarray, shift: bool) -> np.ndarray:
-        t_start = time.perf_counter()
-        N, ns, na, nx = self.N, self.ns, self.na, self.nx
-        r, v_ref = self.reference(self.k)
+    def _prepare(self, cold: bool) -> float | None:
+        """The RTI's preparation, from the linearisation trajectory (xi_bar, v_bar) alone (it
+        could run before the estimate arrives): the map's values and Jacobians at the nodes
+        after the first, the torque rows, and the QP's data but the first node's (_feedback).
+        Its model time, or None where the map's values are not finite (a guess gone wild)."""
+        N, nx = self.N, self.nx
         pr = self.predictor
         nj = pr.jacobian_nodes
-        cold = self.xi_bar is None
-        if cold:  # the LQR's flight from the estimate along the reference
-            self.xi_bar, self.v_bar = self._rollout(xi0, r, v_ref)
-        elif shift:
-            self.xi_bar = np.vstack([self.xi_bar[1:], self.xi_bar[-1:]])
-            self.v_bar = np.vstack([self.v_bar[1:], self.v_bar[-1:]])
-            # the Jacobians past the first jacobian_nodes nodes: the previous iteration's,
-            # shifted with their nodes (exact where they were taken; the last one repeated)
-            self._J = [np.concatenate([J[1:], J[-1:]]) for J in self._J]
-        self.xi_bar[0] = xi0
+        self._r, v_ref = r, _ = self.reference(self.k)
         # the guess's commands into the ranges: the trust region is centred on them, and a
         # guess outside the rotation-timing bound by more than its radius made the QP
         # infeasible (a 5 + 5 deg start, HPIPM's minimum step)
@@ -514,74 +595,116 @@ class NonlinearMPC(Controller):
         Xb, Vb = self.xi_bar, self.v_bar
         X, VP = Xb[:N, :nx], Xb[:N, nx:]
         t0 = time.perf_counter()
-        F = pr.values(X, Vb, VP)
-        if not cold and not np.all(np.isfinite(F)):  # a guess gone wild: start again
-            self.xi_bar, self.v_bar = self._rollout(xi0, r, v_ref)
-            Xb, Vb = self.xi_bar, self.v_bar
-            X, VP = Xb[:N, :nx], Xb[:N, nx:]
-            F, cold = pr.values(X, Vb, VP), True
+        F = self._F = pr.values(X, Vb, VP)  # row 0: the first node's, replaced in _feedback
+        if not np.all(np.isfinite(F[1:])):
+            return None
+        J = self._src_J  # (N, nx, x | v | v_prev); row 0 again in _feedback
         if cold:  # every node's, in chunks of the mapped call's size
-            self._J = [np.zeros((N, nx, nx)), np.zeros((N, nx, na)), np.zeros((N, nx, na))]
             for a in range(0, N, nj):
                 rows = np.minimum(np.arange(a, a + nj), N - 1)
-                for J, new in zip(self._J, pr.jacobians(X[rows], Vb[rows], VP[rows]),
-                                  strict=True):
-                    J[a:a + nj] = new[:len(range(a, min(a + nj, N)))]
+                b = min(a + nj, N)
+                Jx, Jv, Jp = pr.jacobians(X[rows], Vb[rows], VP[rows])
+                J[a:b] = np.concatenate([Jx, Jv, Jp], axis=2)[:b - a]
         else:
-            for J, new in zip(self._J, pr.jacobians(X[:nj], Vb[:nj], VP[:nj]), strict=True):
-                J[:nj] = new
-        Jx, Jv, Jp = self._J
+            J[nj:] = self._J[nj:]  # the previous iteration's, shifted (iterate)
+            if nj > 1:
+                J[1:nj] = np.concatenate(pr.jacobians(X[:nj], Vb[:nj], VP[:nj]), axis=2)[1:]
         t_model = time.perf_counter() - t0
-        Ds, Dv = self.Ds, self.Dv
-        Dx, Dp = Ds[:nx], Ds[nx:]
-        defects = np.c_[F, Vb] - Xb[1:]  # of the linearisation trajectory
-        # the constant blocks (identities, ranges, reach, slack columns, bounds) are set once
-        A, lbx, ubx = self._A0.copy(), self._lbx0.copy(), self._ubx0.copy()
-        lba, uba = np.zeros(self.n_con), np.zeros(self.n_con)
-        g = np.zeros(self.n_var)
-        z_bar = self.design.z_orbit + Vb @ self.design.mixer.T
-        reach = self.reach_0 + Vb @ self.reach_rows.T
-        Qs_g = 2 * Ds * ((Xb - r) @ self.Q)  # gradients (rows: nodes)
-        Rs_g = 2 * Dv * ((Vb - v_ref) @ self.R)
-        lim = self.design.torque.limit
+        Ds, Dv, lim = self.Ds, self.Dv, self.design.torque.limit
+        q = self._qp_in
+        g, lba, uba = q["g"], q["lba"], q["uba"]
+        self.defects = np.c_[F, Vb] - Xb[1:]  # of the linearisation trajectory
         if self.n_t:
             Tu, Tv, Tp = self._torque_n(Vb[:self.n_t], VP[:self.n_t])
-            nk = len(self.keep)
-            # the mapped Jacobians side by side, column-major: (n_t na, nk) -> (n_t, nk, na)
-            Tv = Tv.reshape(self.n_t, na, nk).transpose(0, 2, 1)
-            Tp = Tp.reshape(self.n_t, na, nk).transpose(0, 2, 1)
-        for j in range(N):
-            gj, xj, uj, cj = self.go[j], self.xo[j], self.uo[j], self.co[j]
-            A[gj:gj + nx, xj:xj + nx] = Jx[j] * Dx[None, :] / Dx[:, None]
-            A[gj:gj + nx, xj + nx:xj + ns] = Jp[j] * Dp[None, :] / Dx[:, None]
-            A[gj:gj + nx, uj:uj + na] = Jv[j] * Dv[None, :] / Dx[:, None]
-            lba[gj:gj + ns] = uba[gj:gj + ns] = -defects[j] / Ds
-            lba[cj:cj + 8], uba[cj:cj + 8] = self.lo - z_bar[j], self.hi - z_bar[j]
-            lba[cj + 8:cj + 12], uba[cj + 8:cj + 12] = -np.inf, self.smax - reach[j]
-            if j < self.n_t:
-                sg = self.sign[:, None] / lim
-                rows = slice(cj + 12, cj + 12 + len(self.keep))
-                A[rows, xj + nx:xj + ns] = sg * Tp[j] * Dp[None, :]
-                A[rows, uj:uj + na] = sg * Tv[j] * Dv[None, :]
-                lba[rows] = -np.inf
-                uba[rows] = self.torque_margin - self.sign * Tu[j] / lim
-                g[uj + na] = self.slack_weight
-            g[xj:xj + ns] = Qs_g[j]
-            g[uj:uj + na] = Rs_g[j]
-        g[self.xo[N]:] = 2 * Ds * ((Xb[N] - r[N]) @ self.P)
-        a_dm = ca.DM(self.A_sp, A[self._a_rows, self._a_cols])
-        torque_rows = [np.arange(self.co[j] + 12, self.co[j] + 12 + len(self.keep))
-                       for j in range(self.n_t)]
+            self._src_Tv[:] = Tv.ravel()
+            self._src_Tp[:] = Tp.ravel()
+        m1, m2, m3 = self._a_m
+        a = q["a"]
+        np.multiply(self._src[self._a_src], m1, out=a)
+        a *= m2
+        a /= m3
+        a += self._a_const
+        g[:] = self._g0
+        g[self._ix_x[:N]] = 2 * Ds * ((Xb[:N] - r[:N]) @ self.Q)
+        g[self._ix_x[N]] = 2 * Ds * ((Xb[N] - r[N]) @ self.P)
+        g[self._ix_u] = 2 * Dv * ((Vb - v_ref) @ self.R)
+        lba[:], uba[:] = self._lba0, self._uba0
+        lba[self._ix_gap] = uba[self._ix_gap] = -self.defects / Ds
+        z_bar = self.design.z_orbit + Vb @ self.design.mixer.T
+        lba[self._ix_rng], uba[self._ix_rng] = self.lo - z_bar, self.hi - z_bar
+        uba[self._ix_reach] = self.smax - (self.reach_0 + Vb @ self.reach_rows.T)
+        if self.n_t:
+            uba[self._ix_tq] = self.torque_margin - self.sign * Tu / lim
+        return t_model
+
+    def _first_node(self, xi0) -> bool:
+        """The feedback phase's model: the first node at the estimate xi0 (its value and
+        Jacobians, its torque rows from the estimate's previous command) into the QP's data.
+        False where its value is not finite."""
+        nx, na = self.nx, self.na
+        Ds, lim = self.Ds, self.design.torque.limit
+        q = self._qp_in
+        Xb, Vb = self.xi_bar, self.v_bar
+        Xb[0] = xi0
+        F0, J0 = self.predictor.first_node(xi0[:nx], Vb[0], xi0[nx:])
+        if not np.all(np.isfinite(F0)):
+            return False
+        self._F[0] = F0
+        self._src_J[0] = J0
+        self._J = self._src_J.copy()
+        self.defects[0] = np.r_[F0, Vb[0]] - Xb[1]
+        q["lba"][self._ix_gap[0]] = q["uba"][self._ix_gap[0]] = -self.defects[0] / Ds
+        q["g"][self._ix_x[0]] = 2 * Ds * ((xi0 - self._r[0]) @ self.Q)
+        if self.n_t:
+            Tu, Tv, Tp = self._torque_1(Vb[0], xi0[nx:])
+            self._src_Tv[:na * len(self.keep)] = Tv.ravel()
+            self._src_Tp[:na * len(self.keep)] = Tp.ravel()
+            q["uba"][self._ix_tq[0]] = self.torque_margin - self.sign * Tu[0] / lim
+        a = self._a_first  # A's entries from the first node's Jacobians and torque rows
+        m1, m2, m3 = self._a_m
+        q["a"][a] = self._src[self._a_src[a]] * m1[a] * m2[a] / m3[a] + self._a_const[a]
+        return True
+
+    def iterate(self, xi0: np.ndarray, shift: bool) -> np.ndarray:
+        """One SQP step: the preparation (_prepare) along the previous solution, shifted by a
+        wingbeat where shift, then the feedback phase: the first node linearised at the
+        estimate xi0 (_first_node), the QP, the exact torque check, the full step. (The
+        initial-value embedding instead, the first node linearised at the shifted trajectory
+        and the estimate entering as its deviation, left the first wingbeat's linearisation
+        error uncorrected: from 5 + 5 deg it had not recovered in 0.3 s, against 293 ms.)"""
+        t_start = time.perf_counter()
+        na, nx = self.na, self.nx
+        cold = self.xi_bar is None
+        if cold:  # the LQR's flight from the estimate along the reference
+            self.xi_bar, self.v_bar = self._rollout(xi0, *self.reference(self.k))
+        elif shift:
+            self.xi_bar = np.vstack([self.xi_bar[1:], self.xi_bar[-1:]])
+            self.v_bar = np.vstack([self.v_bar[1:], self.v_bar[-1:]])
+            # the Jacobians past the first jacobian_nodes nodes: the previous iteration's,
+            # shifted with their nodes (exact where they were taken; the last one repeated)
+            self._J = np.concatenate([self._J[1:], self._J[-1:]])
+        t_model = self._prepare(cold)
+        t_feedback = time.perf_counter()
+        t1 = time.perf_counter()
+        if t_model is None or not self._first_node(xi0):  # a guess gone wild: start again
+            self.xi_bar, self.v_bar = self._rollout(xi0, *self.reference(self.k))
+            cold = True
+            t_model = self._prepare(True)
+            t1 = time.perf_counter()
+            self._first_node(xi0)
+        t_model += time.perf_counter() - t1
+        Ds, Dv, lim = self.Ds, self.Dv, self.design.torque.limit
+        q, out = self._qp_in, self._qp_out
+        Xb, Vb = self.xi_bar, self.v_bar
         margin, solve_wall, iterations, failed = self.torque_margin, 0.0, 0, 0
         exact = None
         for rounds in range(1, self.max_torque_rounds + 1):
             t0 = time.perf_counter()
-            sol = self.solver(h=self._H, g=g, a=a_dm, lba=lba, uba=uba, lbx=lbx,
-                              ubx=ubx)
+            self._qp_eval()
             solve_wall += time.perf_counter() - t0
-            qs = self.solver.stats()
+            qs = self._qp_buffer.stats()
             iterations += int(qs.get("iter_count", 0))
-            w = sol["x"].full().ravel()
+            w = out["x"]
             if not qs.get("success", False):
                 # a controller must give a command every wingbeat: where HPIPM did not finish
                 # (its iteration limit, hit in a saccade's turn) no step is taken and the
@@ -589,8 +712,7 @@ class NonlinearMPC(Controller):
                 # to NaN); counted in the stats, not raised
                 failed += 1
                 w = np.zeros_like(w)
-            dv0 = w[self.uo[0]:self.uo[0] + na] * Dv
-            v0 = Vb[0] + dv0
+            v0 = Vb[0] + w[self.uo[0]:self.uo[0] + na] * Dv
             if self.torque_target is None or not self.n_t:
                 break
             exact = float(self._peak(v0, Xb[0, nx:])[0][0, 0])
@@ -598,19 +720,18 @@ class NonlinearMPC(Controller):
             if excess <= 0 or rounds == self.max_torque_rounds:
                 break
             margin -= excess
-            for rows in torque_rows:
-                uba[rows] -= excess
+            q["uba"][self._ix_tq] -= excess
         # the step, in full (the real-time iteration)
-        for j in range(N + 1):
-            self.xi_bar[j] += Ds * w[self.xo[j]:self.xo[j] + ns]
-        for j in range(N):
-            self.v_bar[j] += Dv * w[self.uo[j]:self.uo[j] + na]
-        slack = [w[self.uo[j] + na] * lim for j in range(self.n_t)]
+        self.xi_bar += Ds * w[self._ix_x]
+        self.v_bar += Dv * w[self._ix_u]
+        slack = w[self._ix_s] * lim
+        now = time.perf_counter()
         self.stats.append({
-            "wall_s": time.perf_counter() - t_start, "model_s": t_model,
+            "wall_s": now - t_start, "preparation_s": t_feedback - t_start,
+            "feedback_s": now - t_feedback, "model_s": t_model,
             "qp_s": solve_wall, "iterations": iterations, "torque_rounds": rounds,
-            "qp_failures": failed,
+            "qp_failures": failed, "cold": cold,
             "slack_Nm": float(max(slack, default=0.0)), "exact_torque_Nm": exact,
             "torque_margin": float(margin),
-            "defect_max": float(np.max(np.abs(defects / Ds)))})
+            "defect_max": float(np.max(np.abs(self.defects / Ds)))})
         return self.v_bar[0].copy()

@@ -20,22 +20,27 @@ the summary included). Then, per wingbeat, where the time goes:
   Python loops  the plant (Simulator.step with the divergence check, replayed on the run's
                 states and commands), the filter (KalmanFilter.update replayed on the run's
                 readings; its extended prediction, the nominal vehicle's wingbeat from each
-                estimate, ClosedLoop.predict, separately), the command's clipping (DesignModel.feasible_command replayed), the
-                controller (the loop's own per-wingbeat timing; for the MPC also OSQP's
-                update + solve alone), and the rest of the loop (reading the wingbeat means,
-                noise, logging) as what is left
+                estimate, ClosedLoop.predict, separately), the command's clipping
+                (DesignModel.feasible_command replayed), the controller (the loop's own
+                per-wingbeat timing; for the MPC also OSQP's update + solve alone), and the
+                rest of the loop (reading the wingbeat means, noise, logging) as what is left
   compiled loop the plant's compiled wingbeat alone and the compiled chunks (plant + readings +
-                filter, its predicted wingbeat included, + LQR + logs in C), each through buffers bound once and along the run's
-                own states, and what fly() adds around the chunks (noise draw, binding,
-                divergence check, the log); the plant's compute on the orbit too, since its
-                cost depends on the state (libm's sin, cos ... cost more for some arguments)
+                filter, its predicted wingbeat included, + LQR + logs in C), each through
+                buffers bound once and along the run's own states, and what fly() adds around
+                the chunks (noise draw, binding, divergence check, the log); the plant's
+                compute on the orbit too, since its cost depends on the state (libm's sin,
+                cos ... cost more for some arguments)
 
   NMPC          ClosedLoop.fly with ocp.nmpc.NonlinearMPC (5-wingbeat horizon, HPIPM), for each
                 prediction model: the exact one-wingbeat map with exact Jacobians at the first
                 node only (the closed loop's default) and at all 5, and the averaged model's
                 sensitivities on the exact map's values; per wingbeat the whole step (median,
-                99th percentile) and its parts (the map and Jacobians, the QP), from the
-                controller's own timing, best of --rounds runs (--skip-nmpc leaves it out)
+                99th percentile), its feedback phase (from the estimate to the command: the
+                first node's map and Jacobians at the estimate, the QP, the exact torque check)
+                and its parts, from the controller's own timing, each loop's best of --rounds
+                flights, flown in the same interleaved rounds as the LQR and linear MPC loops
+                again, whose steps the ratios take (--skip-nmpc leaves it out); the load
+                average over those rounds
 
 The runs and the parts are timed in the same rounds, best of --rounds, each taking its turn in
 every round, so that a slow spell of the shared machine hits all of them alike and the ratios
@@ -267,7 +272,7 @@ def bench_feedback(ins, feedback: str, args) -> dict:
     step = last["mpc"].log.controller_time
     py, cc = last["lqr_python"], last["lqr_compiled"]
     return {
-        "_design": d,  # for the NMPC's loops (taken out before the result is printed)
+        "_loops": {"lqr": lqr, "mpc": mpc},  # for the NMPC's (taken out before printing)
         "feedback": feedback, "wingbeats": n, "simulated_s": simulated,
         "states": plant.nx, "design_states": len(d.states),
         "filter_states": None if lqr.filter is None else len(lqr.filter.states),
@@ -307,32 +312,55 @@ NMPC_VARIANTS = {"wingbeat, Jacobians at node 0": {"nmpc_prediction": "wingbeat"
                  "averaged (corrected)": {"nmpc_prediction": "averaged"}}
 
 
-def bench_nmpc(ins, feedback: str, args, design) -> dict:
-    """Per-wingbeat NMPC time for each prediction model, the best of args.rounds flights (by
-    median step), on the loop's design; the linear MPC's figures are in the same report."""
-    out = {}
+def _step_figures(times: np.ndarray) -> dict:
+    return {"median_ms": float(np.median(times)) * 1e3,
+            "p99_ms": float(np.percentile(times, 99)) * 1e3}
+
+
+def bench_nmpc(ins, feedback: str, args, loops: dict) -> dict:
+    """Per-wingbeat NMPC time for each prediction model against the LQR's and the linear
+    MPC's steps, all flown in the same interleaved rounds (each loop's best of args.rounds
+    flights by median step), on the loops' design: the ratios compare steps timed in the
+    same spells of the shared machine. The NMPC's step is its whole real-time iteration (the
+    loop's own timing); its feedback phase, the part from the estimate to the command (the
+    first node's map and Jacobians at the estimate, its torque rows, the QP, the exact torque
+    check), and its preparation (the rest, none of it from the estimate) from its stats."""
+    design = loops["lqr"].design
+    flights = {"lqr": loops["lqr"], "mpc": loops["mpc"]}
     for label, opts in NMPC_VARIANTS.items():
-        loop = ClosedLoop(ins, Scenario(controller="nmpc", feedback=feedback,
-                                        duration=args.seconds,
-                                        steps_per_beat=args.steps_per_beat, **opts),
-                          design=design)
-        loop.fly()  # compiles or loads the prediction's libraries, warms the caches
-        best = None
-        for _ in range(args.rounds):
+        flights[label] = ClosedLoop(ins, Scenario(controller="nmpc", feedback=feedback,
+                                                  duration=args.seconds,
+                                                  steps_per_beat=args.steps_per_beat, **opts),
+                                    design=design)
+        flights[label].fly()  # compiles or loads the prediction's libraries, warms the caches
+    load = [os.getloadavg()[0]]
+    best = {}
+    for _ in range(args.rounds):
+        for k, loop in flights.items():
             r = loop.fly()
-            step = r.log.controller_time
-            if best is None or np.median(step) < np.median(best.log.controller_time):
-                best = r
-        st = best.log.solver
-        step = best.log.controller_time
-        out[label] = {
-            "step_median_ms": float(np.median(step)) * 1e3,
-            "step_p99_ms": float(np.percentile(step, 99)) * 1e3,
-            "model_median_ms": float(np.median([x["model_s"] for x in st])) * 1e3,
-            "qp_median_ms": float(np.median([x["qp_s"] for x in st])) * 1e3,
-            "qp_iterations_median": float(np.median([x["iterations"] for x in st])),
-            "recovery_time_s": best.summary["recovery_time_s"],
-            "peak_torque_uNm": best.summary["peak_torque_commanded_Nm"] * 1e6}
+            if k not in best or (np.median(r.log.controller_time)
+                                 < np.median(best[k].log.controller_time)):
+                best[k] = r
+        load.append(os.getloadavg()[0])
+    ref = {k: _step_figures(best[k].log.controller_time) for k in ("lqr", "mpc")}
+    out = {"load_average_1min": {"min": min(load), "max": max(load)},
+           "lqr_step": ref["lqr"], "mpc_step": ref["mpc"], "predictions": {}}
+    for label in NMPC_VARIANTS:
+        r = best[label]
+        st, step = r.log.solver, r.log.controller_time
+        fb = _step_figures(np.array([x["feedback_s"] for x in st]))
+        q = {"step_median_ms": float(np.median(step)) * 1e3,
+             "step_p99_ms": float(np.percentile(step, 99)) * 1e3,
+             "feedback_median_ms": fb["median_ms"], "feedback_p99_ms": fb["p99_ms"],
+             "preparation_median_ms": float(np.median([x["preparation_s"] for x in st])) * 1e3,
+             "model_median_ms": float(np.median([x["model_s"] for x in st])) * 1e3,
+             "qp_median_ms": float(np.median([x["qp_s"] for x in st])) * 1e3,
+             "qp_iterations_median": float(np.median([x["iterations"] for x in st])),
+             "recovery_time_s": r.summary["recovery_time_s"],
+             "peak_torque_uNm": r.summary["peak_torque_commanded_Nm"] * 1e6}
+        for k in ("lqr", "mpc"):
+            q[f"step_vs_{k}_step"] = q["step_median_ms"] / ref[k]["median_ms"]
+        out["predictions"][label] = q
     return out
 
 
@@ -344,14 +372,14 @@ def run(args) -> dict:
         "chunk": args.chunk, "rounds": args.rounds, "start": Scenario().start,
         "cpu": platform.processor() or platform.machine(), "python": platform.python_version(),
         "casadi": ca.__version__, "numpy": np.__version__, "compiler": integrators.compiler(),
-        "threads": 1}, "feedback": {}}
+        "threads": 1, "load_average_1min_at_start": os.getloadavg()[0]}, "feedback": {}}
     for fb in args.feedback:
         out["feedback"][fb] = bench_feedback(ins, fb, args)
         if not args.skip_nmpc:
             log(f"[{fb}] the NMPC, {len(NMPC_VARIANTS)} prediction models ...")
             out["feedback"][fb]["nmpc"] = bench_nmpc(ins, fb, args,
-                                                     out["feedback"][fb].pop("_design"))
-        out["feedback"][fb].pop("_design", None)
+                                                     out["feedback"][fb].pop("_loops"))
+        out["feedback"][fb].pop("_loops", None)
     reached = {}
     for fb, r in out["feedback"].items():
         reached[fb] = {"lqr_compiled_vs_open_loop": r["speed_vs_open_loop"]["lqr_compiled"],
@@ -362,6 +390,7 @@ def run(args) -> dict:
                             reached[fb][k] <= aim}
                         for k, (aim, sense) in AIMS.items()} for fb in reached}
     out["elapsed_s"] = time.perf_counter() - t_start
+    out["load_average_1min_at_end"] = os.getloadavg()[0]
     return out
 
 
@@ -432,17 +461,28 @@ def report(r: dict) -> str:
                      f"closed-loop run {p['plant_along_run'] / p['plant_on_orbit']:.2f}x that "
                      "(its cost depends on the state)")
         if "nmpc" in f:
-            lines.append(f"NMPC (HPIPM, 5-wingbeat horizon) per wingbeat, next to the linear "
-                         f"MPC's step median {m['step_median_ms']:.3f} ms, p99 "
-                         f"{m['step_p99_ms']:.3f} ms:")
-            for label, q in f["nmpc"].items():
+            n = f["nmpc"]
+            la = n["load_average_1min"]
+            lines.append(
+                f"NMPC (HPIPM, 5-wingbeat horizon) per wingbeat, in the same rounds as the LQR "
+                f"(step median {n['lqr_step']['median_ms']:.3f} ms, p99 "
+                f"{n['lqr_step']['p99_ms']:.3f} ms) and the linear MPC (median "
+                f"{n['mpc_step']['median_ms']:.3f} ms, p99 {n['mpc_step']['p99_ms']:.3f} ms); "
+                f"load average {la['min']:.1f}-{la['max']:.1f} over them:")
+            for label, q in n["predictions"].items():
                 rt = q["recovery_time_s"]
                 lines.append(
-                    f"  {label:30s} step median {q['step_median_ms']:.2f} ms, p99 "
-                    f"{q['step_p99_ms']:.2f} ms (map and Jacobians {q['model_median_ms']:.2f}, "
-                    f"QP {q['qp_median_ms']:.2f} ms, {q['qp_iterations_median']:.0f} "
-                    f"iterations); recovered in {'-' if rt is None else f'{rt * 1e3:.0f} ms'},"
-                    f" peak {q['peak_torque_uNm']:.2f} uN m")
+                    f"  {label:30s} step median {q['step_median_ms']:.2f} ms "
+                    f"({q['step_vs_mpc_step']:.1f}x the linear MPC's, "
+                    f"{q['step_vs_lqr_step']:.0f}x the LQR's), p99 {q['step_p99_ms']:.2f} ms; "
+                    f"feedback phase median {q['feedback_median_ms']:.2f} ms, p99 "
+                    f"{q['feedback_p99_ms']:.2f} ms")
+                lines.append(
+                    f"  {'':30s} (preparation {q['preparation_median_ms']:.2f} ms; map and "
+                    f"Jacobians {q['model_median_ms']:.2f} ms, QP {q['qp_median_ms']:.2f} ms, "
+                    f"{q['qp_iterations_median']:.0f} iterations); recovered in "
+                    f"{'-' if rt is None else f'{rt * 1e3:.0f} ms'}, peak "
+                    f"{q['peak_torque_uNm']:.2f} uN m")
         rd = f["compiled_vs_python_max_relative_difference"]
         rt = f["recovery_time_s"]
         lines.append(f"the compiled and Python LQR runs agree to {rd['x']:.1e} (states) and "
@@ -454,7 +494,9 @@ def report(r: dict) -> str:
         for k, v in aims.items():
             lines.append(f"  {fb:8s} {k:28s} {v['sense']} {v['aim']:5.2f}: reached "
                          f"{v['reached']:8.3f}  {'met' if v['met'] else 'NOT met'}")
-    lines.append(f"\n(whole benchmark {r['elapsed_s']:.0f} s)")
+    lines.append(f"\n(whole benchmark {r['elapsed_s']:.0f} s; the machine's load average "
+                 f"{s['load_average_1min_at_start']:.1f} at the start, "
+                 f"{r['load_average_1min_at_end']:.1f} at the end)")
     return "\n".join(lines)
 
 

@@ -17,13 +17,28 @@ Q, R by Bryson's rule and P the LQR's cost-to-go (ocp.lqr, the same weights), r_
 planned maneuver (ocp.tracking.Plan; past its end, hover at its end state) or hover at the orbit.
 Each wingbeat does one Gauss-Newton SQP step (the real-time iteration): the previous solution
 shifted by one wingbeat is the linearisation trajectory (its first node the new estimate), the
-map and its Jacobians are evaluated at the N nodes in one mapped, compiled call, the QP in the
+map's values at the N nodes and its Jacobians at the first ones (jacobian_nodes; the others
+shifted with their nodes) come from mapped, compiled calls, the QP in the
 deviations from that trajectory is solved once by HPIPM (a Riccati-based interior-point method
 that takes the stage structure: no condensing, so the open-loop unstable map over the horizon
 does not enter its conditioning, where the linear MPC had to pre-stabilise for OSQP), and the
 trajectory is moved by the full step. Where the linearisation is at the periodic orbit and no
 constraint is active the QP is the LQR's problem over the horizon: with the terminal cost P its
 first command is the LQR's (tests/test_nmpc.py checks it).
+
+The step is split as the real-time iteration intends, and timed so (stats: preparation_s,
+feedback_s): the preparation, from the shifted trajectory alone, evaluates the map at the nodes
+after the first, their Jacobians and torque rows, and assembles the whole QP (A's ~7000
+nonzeros by one gather from index maps fixed at construction, into NumPy arrays bound once to a
+FunctionBuffer of the conic: no DM conversions); the feedback phase, from the estimate to the
+command, linearises the first node at the estimate (its value, Jacobians and torque rows, into
+the QP's data in place), solves the QP and checks the first command's exact torque. The first
+node is linearised at the estimate itself rather than at the shifted trajectory with the
+estimate as its deviation (the usual initial-value embedding): that left the first wingbeat's
+linearisation error uncorrected, and the 5 + 5 deg start no longer recovered in 0.3 s (293 ms
+before). The flights are those of the unsplit step to the last bit (checked on the three
+prediction models' closed loops), which matters: the RTI's closed loop amplifies a last-bit
+difference about tenfold a wingbeat.
 
 The torque limit: the generator's commanded torque at the torque model's phases
 (ocp.design.TorqueModel.exact, LinearMPC's rows), linearised at each shooting node of
@@ -41,8 +56,9 @@ Prediction models (`prediction=`):
 - "wingbeat": the exact one-wingbeat map of the design plant (vifs_sym.integrators'
   integrator: the same RK4 steps, the nominal vehicle), and its Jacobians by the chain rule
   through the steps (each step's SX Jacobian, J_{i+1} = A_i J_i + B_i, a mapaccum), compiled
-  (vifs_sym.cache.compile_function, -O1: the same speed as -O3 here at a fraction of the compile
-  time) and mapped over the N nodes: one call. Right laterally by construction.
+  (vifs_sym.cache.compile_function, -O1 for this CPU type without fused multiply-adds: -O3 was
+  no faster, at many times the compile time) and mapped over the nodes: one call. Right
+  laterally by construction.
 - "averaged": the wingbeat-averaged model (vifs_sym.averaging.AveragedModel, n_phase phases, the
   prescribed kinematics of the trim; its input z_trim + M v) for the body rows of the Jacobians,
   its one-wingbeat flow by RK4 over `averaged_steps` steps at the averaged state (the phase-0
@@ -57,6 +73,8 @@ The averaged model is built through `averaged_model` so that a faster one can be
 
 from __future__ import annotations
 
+import functools
+import subprocess
 import time
 
 import casadi as ca
@@ -66,7 +84,7 @@ from vifs_sym.averaging import AveragedModel
 from vifs_sym.body import BODY
 from vifs_sym.controls import ControlMap, control_bounds, control_layout
 from vifs_sym.generator import CommandedModel
-from vifs_sym.integrators import _bind_buffer, compile_function, explicit_rk_step
+from vifs_sym.integrators import _bind_buffer, compile_function, compiler, explicit_rk_step
 
 from .design import PREVIOUS, DesignModel
 from .lqr import AXIS_SCALES, LQR, Controller, Weights, bryson_weights, state_scales
@@ -76,12 +94,34 @@ PREDICTIONS = ("wingbeat", "averaged")
 QP_SOLVERS = ("hpipm",)
 
 
+@functools.cache
+def _cpu_flags() -> tuple[str, ...]:
+    """-O1 for this machine's CPU type, named (gcc's -march=native resolved: the cache keys a
+    library by its command, so another CPU type gets its own), without contracting a * b + c
+    into fused multiply-adds: the numbers are those of the plain -O1 build, bit for bit (the
+    closed loop of the RTI amplifies a change in the last bit tenfold a wingbeat). The exact
+    map's Jacobians ran in 0.59 ms instead of 0.75 (-O3 as -O1; measured on the shared
+    machine, a rocketlake Xeon). Plain -O1 where the compiler cannot say (clang, no gcc)."""
+    try:
+        out = subprocess.run([compiler() or "cc", "-march=native", "-Q", "--help=target"],
+                             capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.SubprocessError):
+        return ("-O1",)
+    arch = [line.split()[1] for line in out.splitlines()
+            if line.split()[:1] == ["-march="] and len(line.split()) == 2]
+    if not arch or not arch[0].replace("-", "").isalnum():
+        return ("-O1",)
+    return ("-O1", f"-march={arch[0]}", "-ffp-contract=off")
+
+
 class _Mapped:
     """A compiled Function of N columns of inputs called through a buffer bound once to NumPy
-    arrays: inputs (N, n_i) C-order arrays (CasADi's column-major (n_i, N)), outputs likewise."""
+    arrays: inputs (N, n_i) C-order arrays (CasADi's column-major (n_i, N)), outputs likewise.
+    cpu: compiled for this machine's CPU type (_cpu_flags), else plain -O1."""
 
-    def __init__(self, fn: ca.Function, compiled: bool):
-        self.fn = compile_function(fn, ("-O1",)) if compiled else fn
+    def __init__(self, fn: ca.Function, compiled: bool, cpu: bool = False):
+        flags = _cpu_flags() if cpu else ("-O1",)
+        self.fn = compile_function(fn, flags) if compiled else fn
         self.args = [np.zeros((fn.size2_in(i), fn.size1_in(i))) for i in range(fn.n_in())]
         self.res = [np.zeros((fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]
         self._buf, self._eval = _bind_buffer(self.fn, self.args, self.res)
@@ -129,11 +169,11 @@ class WingbeatPrediction:
                                [XX[:, -1], ca.densify(JJ[:, -(nx + 2 * na):])])
         only = ca.Function(f"nmpc_wingbeat_{tag}", [X0, V, VP], [XV[:, -1]])
         self.single_jacobian = with_jac  # one node, uncompiled: for checks
-        self._jac = _Mapped(with_jac.map(nj), compiled) if nj else None
+        self._jac = _Mapped(with_jac.map(nj), compiled, cpu=True) if nj else None
         # one node (the NMPC's feedback phase): the same library where nj == 1
         self._jac1 = (None if not nj else self._jac if nj == 1 else
-                      _Mapped(with_jac.map(1), compiled))
-        self._val = _Mapped(only.map(horizon), compiled)
+                      _Mapped(with_jac.map(1), compiled, cpu=True))
+        self._val = _Mapped(only.map(horizon), compiled, cpu=True)
 
     def values(self, X, V, VP) -> np.ndarray:
         """(N, nx): x(T) from each node's (x, v, v_prev) rows."""
@@ -582,7 +622,7 @@ class NonlinearMPC(Controller):
     def _prepare(self, cold: bool) -> float | None:
         """The RTI's preparation, from the linearisation trajectory (xi_bar, v_bar) alone (it
         could run before the estimate arrives): the map's values and Jacobians at the nodes
-        after the first, the torque rows, and the QP's data but the first node's (_feedback).
+        after the first, the torque rows, and the QP's data but the first node's (_first_node).
         Its model time, or None where the map's values are not finite (a guess gone wild)."""
         N, nx = self.N, self.nx
         pr = self.predictor
@@ -595,12 +635,12 @@ class NonlinearMPC(Controller):
         Xb, Vb = self.xi_bar, self.v_bar
         X, VP = Xb[:N, :nx], Xb[:N, nx:]
         t0 = time.perf_counter()
-        F = self._F = pr.values(X, Vb, VP)  # row 0: the first node's, replaced in _feedback
+        F = self._F = pr.values(X, Vb, VP)  # row 0: the first node's, replaced in _first_node
         if not np.all(np.isfinite(F[1:])):
             return None
-        J = self._src_J  # (N, nx, x | v | v_prev); row 0 again in _feedback
-        if cold:  # every node's, in chunks of the mapped call's size
-            for a in range(0, N, nj):
+        J = self._src_J  # (N, nx, x | v | v_prev); row 0 in _first_node
+        if cold:  # every node's after the first, in chunks of the mapped call's size
+            for a in range(1, N, nj):
                 rows = np.minimum(np.arange(a, a + nj), N - 1)
                 b = min(a + nj, N)
                 Jx, Jv, Jp = pr.jacobians(X[rows], Vb[rows], VP[rows])

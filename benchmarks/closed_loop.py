@@ -349,8 +349,11 @@ def bench_nmpc(ins, feedback: str, args, loops: dict) -> dict:
         r = best[label]
         st, step = r.log.solver, r.log.controller_time
         fb = _step_figures(np.array([x["feedback_s"] for x in st]))
+        warm = np.array([not x["cold"] for x in st])  # the first step rolls out the guess
         q = {"step_median_ms": float(np.median(step)) * 1e3,
              "step_p99_ms": float(np.percentile(step, 99)) * 1e3,
+             "step_p99_warm_ms": float(np.percentile(step[warm], 99)) * 1e3,
+             "cold_step_ms": float(step[~warm].max(initial=0.0)) * 1e3,
              "feedback_median_ms": fb["median_ms"], "feedback_p99_ms": fb["p99_ms"],
              "preparation_median_ms": float(np.median([x["preparation_s"] for x in st])) * 1e3,
              "model_median_ms": float(np.median([x["model_s"] for x in st])) * 1e3,
@@ -474,9 +477,10 @@ def report(r: dict) -> str:
                 lines.append(
                     f"  {label:30s} step median {q['step_median_ms']:.2f} ms "
                     f"({q['step_vs_mpc_step']:.1f}x the linear MPC's, "
-                    f"{q['step_vs_lqr_step']:.0f}x the LQR's), p99 {q['step_p99_ms']:.2f} ms; "
-                    f"feedback phase median {q['feedback_median_ms']:.2f} ms, p99 "
-                    f"{q['feedback_p99_ms']:.2f} ms")
+                    f"{q['step_vs_lqr_step']:.0f}x the LQR's), p99 {q['step_p99_ms']:.2f} ms "
+                    f"({q['step_p99_warm_ms']:.2f} ms without the cold first step, "
+                    f"{q['cold_step_ms']:.1f} ms); feedback phase median "
+                    f"{q['feedback_median_ms']:.2f} ms, p99 {q['feedback_p99_ms']:.2f} ms")
                 lines.append(
                     f"  {'':30s} (preparation {q['preparation_median_ms']:.2f} ms; map and "
                     f"Jacobians {q['model_median_ms']:.2f} ms, QP {q['qp_median_ms']:.2f} ms, "

@@ -40,7 +40,8 @@ the summary included). Then, per wingbeat, where the time goes:
                 and its parts, from the controller's own timing, each loop's best of --rounds
                 flights, flown in the same interleaved rounds as the LQR and linear MPC loops
                 again, whose steps the ratios take (--skip-nmpc leaves it out); the load
-                average over those rounds
+                average over those rounds, and the step's and feedback phase's CPU time (the
+                thread's: the wall time less the spells a loaded machine ran others)
 
 The runs and the parts are timed in the same rounds, best of --rounds, each taking its turn in
 every round, so that a slow spell of the shared machine hits all of them alike and the ratios
@@ -356,6 +357,8 @@ def bench_nmpc(ins, feedback: str, args, loops: dict) -> dict:
              "cold_step_ms": float(step[~warm].max(initial=0.0)) * 1e3,
              "feedback_median_ms": fb["median_ms"], "feedback_p99_ms": fb["p99_ms"],
              "preparation_median_ms": float(np.median([x["preparation_s"] for x in st])) * 1e3,
+             "cpu_step_median_ms": float(np.median([x["cpu_s"] for x in st])) * 1e3,
+             "cpu_feedback_median_ms": float(np.median([x["feedback_cpu_s"] for x in st])) * 1e3,
              "model_median_ms": float(np.median([x["model_s"] for x in st])) * 1e3,
              "qp_median_ms": float(np.median([x["qp_s"] for x in st])) * 1e3,
              "qp_iterations_median": float(np.median([x["iterations"] for x in st])),
@@ -482,7 +485,9 @@ def report(r: dict) -> str:
                     f"{q['cold_step_ms']:.1f} ms); feedback phase median "
                     f"{q['feedback_median_ms']:.2f} ms, p99 {q['feedback_p99_ms']:.2f} ms")
                 lines.append(
-                    f"  {'':30s} (preparation {q['preparation_median_ms']:.2f} ms; map and "
+                    f"  {'':30s} (CPU time: step median {q['cpu_step_median_ms']:.2f} ms, "
+                    f"feedback phase {q['cpu_feedback_median_ms']:.2f} ms; "
+                    f"preparation {q['preparation_median_ms']:.2f} ms; map and "
                     f"Jacobians {q['model_median_ms']:.2f} ms, QP {q['qp_median_ms']:.2f} ms, "
                     f"{q['qp_iterations_median']:.0f} iterations); recovered in "
                     f"{'-' if rt is None else f'{rt * 1e3:.0f} ms'}, peak "

@@ -712,7 +712,7 @@ class NonlinearMPC(Controller):
         initial-value embedding instead, the first node linearised at the shifted trajectory
         and the estimate entering as its deviation, left the first wingbeat's linearisation
         error uncorrected: from 5 + 5 deg it had not recovered in 0.3 s, against 293 ms.)"""
-        t_start = time.perf_counter()
+        t_start, c_start = time.perf_counter(), time.thread_time()
         na, nx = self.na, self.nx
         cold = self.xi_bar is None
         if cold:  # the LQR's flight from the estimate along the reference
@@ -724,7 +724,7 @@ class NonlinearMPC(Controller):
             # shifted with their nodes (exact where they were taken; the last one repeated)
             self._J = np.concatenate([self._J[1:], self._J[-1:]])
         t_model = self._prepare(cold)
-        t_feedback = time.perf_counter()
+        t_feedback, c_feedback = time.perf_counter(), time.thread_time()
         t1 = time.perf_counter()
         if t_model is None or not self._first_node(xi0):  # a guess gone wild: start again
             self.xi_bar, self.v_bar = self._rollout(xi0, *self.reference(self.k))
@@ -765,10 +765,13 @@ class NonlinearMPC(Controller):
         self.xi_bar += Ds * w[self._ix_x]
         self.v_bar += Dv * w[self._ix_u]
         slack = w[self._ix_s] * lim
-        now = time.perf_counter()
+        now, c_now = time.perf_counter(), time.thread_time()
         self.stats.append({
             "wall_s": now - t_start, "preparation_s": t_feedback - t_start,
             "feedback_s": now - t_feedback, "model_s": t_model,
+            # this thread's CPU time: the wall times less the spells a loaded machine spent
+            # running others
+            "cpu_s": c_now - c_start, "feedback_cpu_s": c_now - c_feedback,
             "qp_s": solve_wall, "iterations": iterations, "torque_rounds": rounds,
             "qp_failures": failed, "cold": cold,
             "slack_Nm": float(max(slack, default=0.0)), "exact_torque_Nm": exact,

@@ -619,11 +619,12 @@ class NonlinearMPC(Controller):
             Xb[j + 1, nx:] = Vb[j]
         return Xb, Vb
 
-    def _prepare(self, cold: bool) -> float | None:
+    def _prepare(self, cold: bool, check: bool = True) -> float | None:
         """The RTI's preparation, from the linearisation trajectory (xi_bar, v_bar) alone (it
         could run before the estimate arrives): the map's values and Jacobians at the nodes
         after the first, the torque rows, and the QP's data but the first node's (_first_node).
-        Its model time, or None where the map's values are not finite (a guess gone wild)."""
+        Its model time, or None where check and the map's values are not finite (a guess gone
+        wild)."""
         N, nx = self.N, self.nx
         pr = self.predictor
         nj = pr.jacobian_nodes
@@ -636,7 +637,7 @@ class NonlinearMPC(Controller):
         X, VP = Xb[:N, :nx], Xb[:N, nx:]
         t0 = time.perf_counter()
         F = self._F = pr.values(X, Vb, VP)  # row 0: the first node's, replaced in _first_node
-        if not np.all(np.isfinite(F[1:])):
+        if check and not np.all(np.isfinite(F[1:])):
             return None
         J = self._src_J  # (N, nx, x | v | v_prev); row 0 in _first_node
         if cold:  # every node's after the first, in chunks of the mapped call's size
@@ -677,17 +678,17 @@ class NonlinearMPC(Controller):
             uba[self._ix_tq] = self.torque_margin - self.sign * Tu / lim
         return t_model
 
-    def _first_node(self, xi0) -> bool:
+    def _first_node(self, xi0, check: bool = True) -> bool:
         """The feedback phase's model: the first node at the estimate xi0 (its value and
         Jacobians, its torque rows from the estimate's previous command) into the QP's data.
-        False where its value is not finite."""
+        False where check and its value is not finite."""
         nx, na = self.nx, self.na
         Ds, lim = self.Ds, self.design.torque.limit
         q = self._qp_in
         Xb, Vb = self.xi_bar, self.v_bar
         Xb[0] = xi0
         F0, J0 = self.predictor.first_node(xi0[:nx], Vb[0], xi0[nx:])
-        if not np.all(np.isfinite(F0)):
+        if check and not np.all(np.isfinite(F0)):
             return False
         self._F[0] = F0
         self._src_J[0] = J0
@@ -723,15 +724,17 @@ class NonlinearMPC(Controller):
             # the Jacobians past the first jacobian_nodes nodes: the previous iteration's,
             # shifted with their nodes (exact where they were taken; the last one repeated)
             self._J = np.concatenate([self._J[1:], self._J[-1:]])
-        t_model = self._prepare(cold)
+        # a guess gone wild (the map not finite along it): start again from the estimate, as
+        # a cold start (whose values are not checked: the QP's failure is counted instead)
+        t_model = self._prepare(cold, check=not cold)
         t_feedback, c_feedback = time.perf_counter(), time.thread_time()
         t1 = time.perf_counter()
-        if t_model is None or not self._first_node(xi0):  # a guess gone wild: start again
+        if t_model is None or not self._first_node(xi0, check=not cold):
             self.xi_bar, self.v_bar = self._rollout(xi0, *self.reference(self.k))
             cold = True
-            t_model = self._prepare(True)
+            t_model = self._prepare(True, check=False)
             t1 = time.perf_counter()
-            self._first_node(xi0)
+            self._first_node(xi0, check=False)
         t_model += time.perf_counter() - t1
         Ds, Dv, lim = self.Ds, self.Dv, self.design.torque.limit
         q, out = self._qp_in, self._qp_out

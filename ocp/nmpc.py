@@ -371,10 +371,11 @@ class NonlinearMPC(Controller):
         torque = ca.Function(f"nmpc_torque_{design.insect.name}_{len(keep)}", [vs_, vps],
                              [u, ca.densify(ca.jacobian(u, vs_)),
                               ca.densify(ca.jacobian(u, vps))])
-        self._torque_n = _Mapped(torque.map(self.n_t), compiled) if self.n_t else None
+        self._torque_n = (_Mapped(torque.map(self.n_t), compiled, cpu=True) if self.n_t
+                          else None)
         # the first node's alone, from the estimate's previous command (the feedback phase)
-        self._torque_1 = ((self._torque_n if self.n_t == 1 else _Mapped(torque, compiled))
-                          if self.n_t else None)
+        self._torque_1 = ((self._torque_n if self.n_t == 1 else
+                           _Mapped(torque, compiled, cpu=True)) if self.n_t else None)
         peak = ca.Function(f"nmpc_torque_peak_{design.insect.name}", [vs_, vps],
                            [ca.mmax(ca.fabs(tq.exact(vs_, vps)))])
         self._peak = _Mapped(peak, compiled)
@@ -654,7 +655,7 @@ class NonlinearMPC(Controller):
         Ds, Dv, lim = self.Ds, self.Dv, self.design.torque.limit
         q = self._qp_in
         g, lba, uba = q["g"], q["lba"], q["uba"]
-        self.defects = np.c_[F, Vb] - Xb[1:]  # of the linearisation trajectory
+        self.defects = np.hstack((F, Vb)) - Xb[1:]  # of the linearisation trajectory
         if self.n_t:
             Tu, Tv, Tp = self._torque_n(Vb[:self.n_t], VP[:self.n_t])
             self._src_Tv[:] = Tv.ravel()
@@ -693,7 +694,7 @@ class NonlinearMPC(Controller):
         self._F[0] = F0
         self._src_J[0] = J0
         self._J = self._src_J.copy()
-        self.defects[0] = np.r_[F0, Vb[0]] - Xb[1]
+        self.defects[0] = np.concatenate((F0, Vb[0])) - Xb[1]
         q["lba"][self._ix_gap[0]] = q["uba"][self._ix_gap[0]] = -self.defects[0] / Ds
         q["g"][self._ix_x[0]] = 2 * Ds * ((xi0 - self._r[0]) @ self.Q)
         if self.n_t:

@@ -874,14 +874,16 @@ def _fly_maneuver(args):
         if not Path(args.plan).is_file():
             raise UsageError(f"--plan: {_cut(args.plan)!r} is not a file; expected a "
                              "maneuver_KIND.json written by vifs maneuver --out")
-        return ManeuverSpec(kind=args.maneuver or "plan", plan_file=args.plan)
+        return ManeuverSpec(kind=args.maneuver or "plan", plan_file=args.plan,
+                            plan_model=args.plan_model)
     if args.maneuver is None:
         if args.maneuver_size is not None or args.maneuver_beats is not None:
             raise UsageError("--maneuver-size and --maneuver-beats need --maneuver KIND")
         return None
     kind = args.maneuver
     size = None if args.maneuver_size is None else _maneuver_size(kind, args.maneuver_size)
-    return ManeuverSpec(kind=kind, size=size, beats=args.maneuver_beats)
+    return ManeuverSpec(kind=kind, size=size, beats=args.maneuver_beats,
+                        plan_model=args.plan_model)
 
 
 def _fly_loop(ins, sc):
@@ -1260,6 +1262,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", default=None, metavar="FILE",
                    help="track the plan in FILE (maneuver_KIND.json of vifs maneuver --out) "
                         "instead of planning one")
+    p.add_argument("--plan-model", default="exact", choices=["exact", "averaged"],
+                   help="what the loop tracks: the plan re-solved on the exact one-wingbeat "
+                        "map near the planner's (default; ocp.exact_plan, 1-3 s for a climb, "
+                        "up to ~1 min for a 90 deg turn; its open-loop end error and peak "
+                        "torque are reported), or the planner's averaged plan projected onto "
+                        "the 6 control axes (not flyable for turns of 30 deg and more)")
     p.add_argument("--prediction-model", default="wingbeat", choices=["wingbeat", "averaged"],
                    help="the NMPC's prediction model: the exact one-wingbeat map (default) or "
                         "the averaged model's sensitivities on the exact map's values")

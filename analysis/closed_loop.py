@@ -41,6 +41,7 @@ import numpy as np
 
 import vifs_sym as vs
 from ocp.design import AXES, DesignModel, averaged_design, design_model
+from ocp.exact_plan import PLAN_MODELS
 from ocp.kalman import KalmanFilter, MotionCapture, position_before_end
 from ocp.lqr import LQR
 from ocp.mpc import LinearMPC
@@ -91,8 +92,14 @@ class ManeuverSpec:
     beats: int | None = None
     plan_file: str | None = None
     projection: str = "acceleration"  # of the plan's commands onto the axes (ocp.tracking)
+    # what the loop tracks: the averaged plan projected onto the axes, or the plan solved on
+    # the exact one-wingbeat map near it (ocp.exact_plan), which the plant can fly
+    plan_model: str = "exact"
 
     def check(self) -> None:
+        if self.plan_model not in PLAN_MODELS:
+            raise ValueError(f"maneuver plan_model = {self.plan_model!r}; expected one of "
+                             f"{PLAN_MODELS}")
         if self.projection not in PROJECTIONS:
             raise ValueError(f"maneuver projection = {self.projection!r}; expected one of "
                              f"{PROJECTIONS}")
@@ -106,13 +113,17 @@ class ManeuverSpec:
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "size": self.size, "beats": self.beats,
-                "plan_file": self.plan_file, "projection": self.projection}
+                "plan_file": self.plan_file, "projection": self.projection,
+                "plan_model": self.plan_model}
 
 
 def planned_maneuver(insect: vs.Insect, spec: ManeuverSpec, design: DesignModel) -> Plan:
     """The Plan of a maneuver spec on this design (ocp.tracking.plan_reference): planned now
-    (ocp.maneuver) or read from the spec's file. Raises ValueError for a kind the planner does
-    not have, ocp.maneuver.ManeuverError where it cannot be flown."""
+    (ocp.maneuver) or read from the spec's file; with plan_model "exact", the plan solved on
+    the exact one-wingbeat map near it (ocp.exact_plan, from the parameters' projection: the
+    acceleration-matching one diverges on the large turns), its open-loop check in
+    plan.check. Raises ValueError for a kind the planner does not have,
+    ocp.maneuver.ManeuverError where it cannot be flown."""
     from ocp.maneuver import KINDS, Maneuver, ManeuverProblem
 
     trim = design.trim
@@ -132,8 +143,20 @@ def planned_maneuver(insect: vs.Insect, spec: ManeuverSpec, design: DesignModel)
         else:
             res = problem.solve(man, spec.beats)
         x, z, kind = res.x, res.z, spec.kind
-    return plan_reference(design, x, z, trim.x, problem.z_hover, averaged=problem.plant,
-                          kind=kind, projection=spec.projection)
+    if spec.plan_model == "averaged":
+        return plan_reference(design, x, z, trim.x, problem.z_hover, averaged=problem.plant,
+                              kind=kind, projection=spec.projection)
+    from ocp.exact_plan import ExactPlanProblem, check_plan
+
+    exact = design.exact if design.kind == "averaged" else design
+    start = time.perf_counter()
+    reference = plan_reference(exact, x, z, trim.x, problem.z_hover, kind=kind,
+                               projection="parameters")
+    solver = ExactPlanProblem(exact)
+    plan = solver.solve(reference)
+    plan.check = check_plan(exact, plan, plan.n_plan, solver)
+    plan.check["solve_s"] = time.perf_counter() - start
+    return plan
 
 
 @dataclass
@@ -295,7 +318,10 @@ def vehicle_with_mismatch(insect: vs.Insect, mismatch: dict) -> vs.Insect:
 class ClosedLoop:
     """A designed loop (design model, filter, controller), flown again and again."""
 
-    def __init__(self, insect: vs.Insect, scenario: Scenario, design: DesignModel | None = None):
+    def __init__(self, insect: vs.Insect, scenario: Scenario, design: DesignModel | None = None,
+                 plan: Plan | None = None):
+        """plan: the scenario's maneuver planned already (planned_maneuver on this design),
+        to fly it again without planning it again."""
         scenario.check()
         self.insect, self.scenario = insect, scenario
         # the simulated vehicle first: a mismatch that makes it unrealisable fails before the
@@ -321,6 +347,7 @@ class ClosedLoop:
         integral = (scenario.feedback == "mocap" if scenario.integral is None
                     else scenario.integral)
         self.plan = (None if scenario.maneuver is None
+                     else plan if plan is not None
                      else planned_maneuver(insect, scenario.maneuver, self.design))
         if scenario.controller == "lqr":
             self.controller = LQR(self.design, position=position, input_weight=weight,

@@ -3,13 +3,16 @@ LQR with the plan's feedforward (docs/control.md, "Nonlinear MPC").
 
     python -m analysis.tracking_study [--feedback truth,mocap,onboard] [--duration 0.45]
                                       [--cases climb:5:10,climb:5:30,hop:3:30,yaw:10:30]
-                                      [--json out.json]
+                                      [--plan-models averaged,exact] [--json out.json]
 
 Each case KIND:SIZE:BEATS is planned by ocp.maneuver.ManeuverProblem (the averaged model from
 the hover trim, minimum effort in BEATS wingbeats; SIZE in mm, deg for yaw), turned into the
-loop's reference (ocp.tracking.plan_reference, the acceleration-matching projection onto the
-axes) and flown from hover for --duration s (the plan, then hover at its end state) by each
-controller, with each feedback. Printed per flight: the tracking error against the plan at the
+loop's reference by each plan model (analysis.closed_loop.planned_maneuver: "averaged", the
+acceleration-matching projection onto the axes, ocp.tracking.plan_reference; "exact", the plan
+solved on the exact one-wingbeat map near it, ocp.exact_plan, made once per feedback's design
+and printed with its solve time, open-loop end error and peak torque) and flown from hover for
+--duration s (the plan, then hover at its end state) by each controller, with each feedback.
+Printed per flight: the tracking error against the plan at the
 wingbeat boundaries (position RMS and max, attitude RMS and max), what was flown against what
 was planned, the peak commanded torque against the limit and the time saturated, the
 controller's time per wingbeat (median, 99th percentile; on a shared machine these vary by 2x
@@ -24,6 +27,7 @@ import sys
 import time
 
 import vifs_sym as vs
+from ocp.exact_plan import PLAN_MODELS
 
 from .closed_loop import ClosedLoop, ManeuverSpec, Scenario
 
@@ -49,13 +53,16 @@ def plan_file(insect, kind: str, size: float, beats: int, directory) -> str:
     return str(path)
 
 
-def fly_case(insect, plan: str, feedback: str, duration: float, design, controllers):
+def fly_case(insect, plan: str, feedback: str, duration: float, design, controllers,
+             plan_model: str = "averaged", planned=None):
+    """Each controller flies the plan file's maneuver (with plan_model's reference; planned:
+    that reference made already on this feedback's design)."""
     rows = {}
+    spec = ManeuverSpec(plan_file=plan, plan_model=plan_model)
     for label, opts in controllers.items():
-        sc = Scenario(feedback=feedback, duration=duration, start={},
-                      maneuver=ManeuverSpec(plan_file=plan), **opts)
-        loop = ClosedLoop(insect, sc, design=design)
-        design = loop.exact
+        sc = Scenario(feedback=feedback, duration=duration, start={}, maneuver=spec, **opts)
+        loop = ClosedLoop(insect, sc, design=design, plan=planned)
+        design, planned = loop.exact, loop.plan
         r = loop.fly()
         s = r.summary
         tr = s["tracking"]
@@ -72,7 +79,7 @@ def fly_case(insect, plan: str, feedback: str, duration: float, design, controll
             "controller_p99_ms": s["controller_p99_s"] * 1e3,
             "qp_failures": s.get("nmpc_qp_failures"),
             "projection_lost": s["plan"]["projection_lost"]}
-    return rows, design
+    return rows, design, planned
 
 
 def _change(c: dict) -> str:
@@ -81,6 +88,23 @@ def _change(c: dict) -> str:
     if abs(c["dyaw_rad"]) > math.radians(0.5):
         parts.append(f"yaw {math.degrees(c['dyaw_rad']):+.1f} deg")
     return ", ".join(parts) or "-"
+
+
+def _state(st) -> str:
+    return "converged" if st.converged else "stationary" if st.stationary else "NOT converged"
+
+
+def plan_line(case: str, fb: str, plan) -> str:
+    """The exact plan's figures: solve, open-loop check (ocp.exact_plan.check_plan)."""
+    st, c = plan.stats, plan.check
+    sim = c["simulator"]
+    return (f"{case} ({fb}): exact plan of {plan.n_beats} wingbeats ({plan.n_plan} + hover) in "
+            f"{c['solve_s']:.1f} s, {st.iterations} SQP iterations "
+            f"({_state(st)}; map {st.model_s:.1f} s, QP {st.qp_s:.1f} s); torque beyond "
+            f"{plan.torque_margin:g} x limit {st.slack_max * 100:.1f} % of it; open loop on "
+            f"the Simulator: end error {sim['end']['position_m'] * 1e3:.2g} mm, "
+            f"{math.degrees(sim['end']['attitude_rad']):.2g} deg, peak torque "
+            f"{sim['peak_torque_Nm'] * 1e6:.2f} of {sim['torque_limit_Nm'] * 1e6:g} uN m")
 
 
 def report(results: dict) -> str:
@@ -111,24 +135,43 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=0.45)
     ap.add_argument("--cases", default="climb:5:10,climb:5:30,hop:3:30,yaw:10:30")
     ap.add_argument("--controllers", default=",".join(CONTROLLERS))
+    ap.add_argument("--plan-models", default="averaged",
+                    help="averaged, exact or both (comma-separated)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     ins = vs.Insect.preset("blowfly_mfi")
     controllers = {k: CONTROLLERS[k] for k in args.controllers.split(",")}
+    models = args.plan_models.split(",")
+    for m in models:
+        if m not in PLAN_MODELS:
+            ap.error(f"--plan-models: {m!r}; expected {', '.join(PLAN_MODELS)}")
     results, t0 = {}, time.perf_counter()
     designs: dict = {}
+    plan_lines = []
     with tempfile.TemporaryDirectory() as tmp:
         for case in args.cases.split(","):
             kind, size, beats = case.split(":")
             print(f"planning {case} ...", file=sys.stderr, flush=True)
+            t_plan = time.perf_counter()
             plan = plan_file(ins, kind, float(size), int(beats), Path(tmp))
-            results[case] = {}
-            for fb in args.feedback.split(","):
-                print(f"  flying {case}, {fb} feedback ...", file=sys.stderr, flush=True)
-                rows, designs[fb] = fly_case(ins, plan, fb, args.duration, designs.get(fb),
-                                             controllers)
-                results[case][fb] = rows
+            print(f"  planned in {time.perf_counter() - t_plan:.1f} s", file=sys.stderr,
+                  flush=True)
+            for m in models:
+                label = case if len(models) == 1 else f"{case} {m}"
+                results[label] = {}
+                for fb in args.feedback.split(","):
+                    print(f"  flying {label}, {fb} feedback ...", file=sys.stderr, flush=True)
+                    rows, designs[fb], planned = fly_case(
+                        ins, plan, fb, args.duration, designs.get(fb), controllers, m)
+                    results[label][fb] = rows
+                    if m == "exact":
+                        plan_lines.append(plan_line(case, fb, planned))
+                        print("  " + plan_lines[-1], file=sys.stderr, flush=True)
+                        for r in rows.values():
+                            r["plan"] = planned.to_dict()
     print(report(results))
+    if plan_lines:
+        print("\n" + "\n".join(plan_lines))
     print(f"\n({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     if args.json:
         from .io import write_json
@@ -141,4 +184,4 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["CONTROLLERS", "fly_case", "main", "plan_file", "report"]
+__all__ = ["CONTROLLERS", "fly_case", "main", "plan_file", "plan_line", "report"]

@@ -64,6 +64,8 @@ class Plan:
     kind: str = "plan"
     lost: dict = field(default_factory=dict)
     offset: dict = field(default_factory=dict)
+    model: str = "averaged"  # what the plan was solved on (ocp.exact_plan: "exact")
+    check: dict = field(default_factory=dict)  # a verification's figures, where one was run
 
     @property
     def n_beats(self) -> int:
@@ -89,8 +91,9 @@ class Plan:
         return np.array([self.command(j) for j in range(k, k + n)])
 
     def to_dict(self) -> dict:
-        return {"kind": self.kind, "n_beats": self.n_beats, "projection_lost": self.lost,
-                "state_offset": self.offset}
+        return {"kind": self.kind, "n_beats": self.n_beats, "model": self.model,
+                "projection_lost": self.lost, "state_offset": self.offset,
+                **({"check": self.check} if self.check else {})}
 
 
 def load_plan(path) -> dict:

@@ -63,6 +63,22 @@ def _tracking_lines(s: dict) -> list[str]:
                    f"by up to {math.degrees(worst):.2f} deg ({name})"
                    + (f", its accelerations by up to {acc['linear_m_s2']:.3g} m/s2 and "
                       f"{acc['angular_rad_s2']:.3g} rad/s2" if acc else ""))
+    if plan.get("model") == "exact" and plan.get("check"):
+        st, sim = plan["solve"], plan["check"]["simulator"]
+        how = ("converged" if st["converged"] else "stationary" if st["stationary"]
+               else "NOT converged")
+        out.append(f"              the plan solved on the exact one-wingbeat map near the "
+                   f"planner's ({plan['n_plan']} + {plan['n_beats'] - plan['n_plan']} hover "
+                   f"wingbeats, {plan['check']['solve_s']:.1f} s, SQP {how}): flown open loop "
+                   f"it ends {sim['end']['position_m'] * 1e3:.2g} mm from the planned end, "
+                   f"peak torque {sim['peak_torque_Nm'] * 1e6:.2f} of "
+                   f"{sim['torque_limit_Nm'] * 1e6:g} uN m")
+        if st["slack_max"] > 0:
+            out.append(f"              WARNING: this plan needs up to "
+                       f"{(plan['torque_margin'] + st['slack_max']) * 100:.0f} % of the torque "
+                       f"limit (its rows allow {plan['torque_margin'] * 100:.0f} %): not "
+                       "flyable inside the limit in these wingbeats (try more: "
+                       "--maneuver-beats)")
     return out
 
 

@@ -1,0 +1,81 @@
+"""The maneuver plan solved on the exact one-wingbeat map (ocp.exact_plan): flown open loop it
+reaches its end, inside the torque limit; and the options that choose it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.closed_loop import ManeuverSpec, planned_maneuver
+from ocp.design import design_model
+from ocp.exact_plan import ExactPlan
+from vifs_sym.body import BODY
+from vifs_sym.generator import TORQUE_COMMAND
+from vifs_sym.integrators import Simulator
+
+PLAN = Path(__file__).parent / "data" / "maneuver_climb_5mm_30.json"
+
+
+@pytest.fixture(scope="module")
+def design(blowfly):
+    return design_model(blowfly)
+
+
+@pytest.fixture(scope="module")
+def plan(blowfly, design):
+    return planned_maneuver(blowfly, ManeuverSpec(plan_file=str(PLAN), plan_model="exact"),
+                            design)
+
+
+def test_exact_plan_flown_open_loop_reaches_the_planned_end_inside_the_torque_limit(design,
+                                                                                  plan):
+    """The plan's commands, flown wingbeat after wingbeat from the orbit on the plant's own
+    Simulator (not the optimiser's mapped map), end where the planner's maneuver ends (5 mm
+    up, at the orbit's phase-0 state: hover), and every command keeps the generator's torque
+    inside the limit at every integration step (and inside the rows' 0.95 of it at the torque
+    model's phases)."""
+    assert isinstance(plan, ExactPlan) and plan.model == "exact"
+    assert plan.stats.converged and plan.stats.slack_max == 0.0
+    assert plan.n_plan == 30 and plan.n_beats == 33
+    m, T = design.model, design.period
+    sim = Simulator(m, design.steps_per_beat)
+    cols = [m.output.index(c) for c in TORQUE_COMMAND]
+    x, z_prev, peak = design.x_orbit.copy(), design.z_orbit.copy(), 0.0
+    body = m.state.indices(BODY.names)
+    xs = [x[body]]
+    tq = design.torque
+    for k, v in enumerate(plan.v):
+        z, clipped = design.feasible_command(v)
+        assert not clipped
+        x = sim.step(x, m.command(z, z_prev, k * T), t0=k * T, check=True)
+        peak = max(peak, float(np.abs(sim.beat_outputs[:, cols]).max()))
+        vp = plan.v[k - 1] if k else np.zeros(6)
+        assert np.abs(tq.exact(v, vp).full()).max() <= 0.95 * tq.limit * (1 + 1e-9)
+        z_prev = z
+        xs.append(x[body])
+    assert peak <= tq.limit
+    orbit = design.x_orbit[body]
+    for k in (30, 33):  # the planned end, and after the hover wingbeats
+        e = xs[k] - orbit
+        assert abs(BODY.get(e, "z") - 5e-3) < 1e-9
+        assert np.abs(BODY.get(e, ["x", "y"])).max() < 1e-9
+        assert np.abs(BODY.get(e, "attitude")).max() < 1e-9
+        assert np.abs(BODY.get(e, "velocity")).max() < 1e-9
+        assert np.abs(BODY.get(e, "angular_velocity")).max() < 1e-8
+    # the plan's own check says the same
+    c = plan.check["simulator"]
+    assert c["end"]["position_m"] < 1e-9 and c["peak_torque_Nm"] == pytest.approx(peak)
+    assert plan.check["map"]["end"]["position_m"] < 1e-9
+
+
+def test_plan_model_refused_in_one_line(capsys):
+    from analysis.cli import main
+
+    with pytest.raises(ValueError, match="plan_model = 'bogus'"):
+        ManeuverSpec(plan_model="bogus").check()
+    assert main(["fly", "--controller", "nmpc", "--maneuver", "climb",
+                 "--plan-model", "bogus"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--plan-model" in err[0] and "bogus" in err[0], err

@@ -140,10 +140,24 @@ def _acceleration_projection(averaged, x_plan, z_plan, z_hover, M, v0, scale,
     out = v0.copy()
     for k in range(len(z_plan)):
         target = fn(x_plan[k], z_plan[k])[0].full().ravel()
+        ak, Jk = (m.full() for m in fn(x_plan[k], z_hover + M @ out[k]))
+        res = np.linalg.norm(target - ak.ravel())
         for _ in range(iterations):
-            ak, Jk = (m.full() for m in fn(x_plan[k], z_hover + M @ out[k]))
             step = np.linalg.lstsq(Jk, target - ak.ravel(), rcond=None)[0]
+            # a step is taken only where it lowers the residual (halved up to 10 times):
+            # the full Gauss-Newton steps ran away on the turns of 30 deg and more (axes of
+            # 10^3-10^5 deg at the coning turn's states, where the accelerations asked for
+            # are out of the axes' reach)
+            for _ in range(10):
+                an, Jn = (m.full() for m in fn(x_plan[k], z_hover + M @ (out[k] + step)))
+                rn = np.linalg.norm(target - an.ravel())
+                if rn < res:
+                    break
+                step = step / 2
+            else:
+                break
             out[k] += step
+            ak, Jk, res = an, Jn, rn
             if np.max(np.abs(step)) < 1e-10:
                 break
     return out

@@ -159,14 +159,21 @@ def main(argv=None) -> int:
             for m in models:
                 label = case if len(models) == 1 else f"{case} {m}"
                 results[label] = {}
+                first = None  # the exact plan is solved once, on the first feedback's design
                 for fb in args.feedback.split(","):
                     print(f"  flying {label}, {fb} feedback ...", file=sys.stderr, flush=True)
+                    if first is not None and designs.get(fb) is None:
+                        designs[fb] = ClosedLoop(ins, Scenario(feedback=fb, controller="lqr",
+                                                               start={})).exact
+                    given = None if first is None else first.on(designs[fb].states)
                     rows, designs[fb], planned = fly_case(
-                        ins, plan, fb, args.duration, designs.get(fb), controllers, m)
+                        ins, plan, fb, args.duration, designs.get(fb), controllers, m, given)
                     results[label][fb] = rows
                     if m == "exact":
-                        plan_lines.append(plan_line(case, fb, planned))
-                        print("  " + plan_lines[-1], file=sys.stderr, flush=True)
+                        if first is None:
+                            first = planned
+                            plan_lines.append(plan_line(case, fb, planned))
+                            print("  " + plan_lines[-1], file=sys.stderr, flush=True)
                         for r in rows.values():
                             r["plan"] = planned.to_dict()
     print(report(results))

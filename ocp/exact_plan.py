@@ -93,7 +93,7 @@ class ExactPlanProblem:
     number of wingbeats n (its QP's structure is made once per n and kept)."""
 
     def __init__(self, design: DesignModel, input_weight: float = 3.0,
-                 torque_margin: float = 0.95, slack_weight: float = 1e4,
+                 torque_margin: float = 0.95, slack_weights=(1e4, 1e6),
                  max_step: float = 10.0, compiled: bool = True, nmpc: NonlinearMPC | None = None):
         # the NMPC that tracks the plan holds every piece this problem shares with it: the
         # exact map, the weights and scales, the command ranges, the rotation-timing bound and
@@ -108,8 +108,8 @@ class ExactPlanProblem:
         self.Q, self.R = np.diag(nm.Q).copy(), np.diag(nm.R).copy()
         if not (np.allclose(nm.Q, np.diag(self.Q)) and np.allclose(nm.R, np.diag(self.R))):
             raise ValueError("the exact plan takes diagonal weights (Bryson's)")
-        self.torque_margin, self.slack_weight, self.max_step = (torque_margin, slack_weight,
-                                                                max_step)
+        self.torque_margin, self.max_step = torque_margin, max_step
+        self.slack_weights = tuple(float(w) for w in slack_weights)
         self.body = [nm.xi_names.index(n) for n in BODY.names]
         self.rest = [i for i in range(self.ns) if i not in self.body]
         tq = design.torque
@@ -174,7 +174,7 @@ class ExactPlanProblem:
         if n in self._qp:
             return self._qp[n]
         ns, na, nx, nt = self.ns, self.na, self.nx, self.n_t
-        nu, ng = na + 1, 12 + 2 * nt
+        nu, ng = na + 1, 12 + nt
         xo = np.array([j * (ns + nu) for j in range(n + 1)])
         uo = xo[:n] + ns
         go = np.array([j * (ns + ng) for j in range(n)])
@@ -196,12 +196,9 @@ class ExactPlanProblem:
         block(go, np.arange(ns), xo[1:], np.arange(ns))  # 4: -I (its diagonal used)
         block(co, np.arange(8), uo, ia)  # 5: ranges
         block(co + 8, np.arange(4), uo, ia)  # 6: stroke reach
-        block(co + 12, it, uo, ia)  # 7: torque, +, on v
-        block(co + 12, it, xo[:n] + nx, ia)  # 8: torque, +, on the previous command
+        block(co + 12, it, uo, ia)  # 7: torque, on v
+        block(co + 12, it, xo[:n] + nx, ia)  # 8: torque, on the previous command
         block(co + 12, it, uo + na, [0])  # 9: slack
-        block(co + 12 + nt, it, uo, ia)  # 10: torque, -
-        block(co + 12 + nt, it, xo[:n] + nx, ia)  # 11
-        block(co + 12 + nt, it, uo + na, [0])  # 12
         diag = {3, 4}  # of these blocks only the diagonal is a nonzero
         rows, cols = [], []
         for b, (R, C) in enumerate(blocks):
@@ -218,7 +215,7 @@ class ExactPlanProblem:
         for j in range(n):
             h[xo[j]:xo[j] + ns] = 2 * self.Ds ** 2 * self.Q
             h[uo[j]:uo[j] + na] = 2 * self.Dv ** 2 * self.R
-            h[uo[j] + na] = 2 * self.slack_weight
+            h[uo[j] + na] = 2 * self.slack_weights[0]  # (set per stage in solve)
         h[xo[n]:xo[n] + ns] = 2 * self._terminal_weight()
         H = ca.DM(ca.Sparsity.diag(n_var), h)
         opts = dict(self.nmpc.qp_options)
@@ -258,8 +255,7 @@ class ExactPlanProblem:
         eps = np.maximum(0.0, np.max(np.abs(T), axis=1) / self.limit - self.torque_margin)
         return cost, defects, eps
 
-    def _merit(self, cost, defects, end, eps, mu):
-        rho = self.slack_weight
+    def _merit(self, cost, defects, end, eps, mu, rho):
         return cost + mu * (np.sum(np.abs(defects)) + np.sum(np.abs(end))) \
             + rho * float(np.sum(eps + eps ** 2))
 
@@ -272,7 +268,7 @@ class ExactPlanProblem:
         Ds = self.Ds[self.body]
         return np.concatenate([(r[j, self.body] - X[j, self.body]) / Ds for j in ends])
 
-    def _trial(self, X, V, r, v_ref, ends, mu):
+    def _trial(self, X, V, r, v_ref, ends, mu, rho):
         """(merit, pieces) of a trajectory; merit inf where the map is not finite."""
         F = self.values(X, V)
         T = self.torques(V, X[:-1, self.nx:])[0]
@@ -280,7 +276,7 @@ class ExactPlanProblem:
             return math.inf, None
         cost, defects, eps = self._pieces(X, V, r, v_ref, F, T)
         end = self._end_rows(X, r, ends)
-        return self._merit(cost, defects, end, eps, mu), (F, T, cost, defects, end, eps)
+        return self._merit(cost, defects, end, eps, mu, rho), (F, T, cost, defects, end, eps)
 
     def solve(self, plan: Plan, hover_beats: int = 3, max_iter: int = 150,
               tol: float = 1e-7, step_tol: float = 1e-5, stall_beats: int = 8,
@@ -309,29 +305,27 @@ class ExactPlanProblem:
         Xb[0] = nm.xi_orbit
         Xb[1:, nx:] = Vb
         Ds, Dv, Dx, Dp = self.Ds, self.Dv, self.Ds[:nx], self.Ds[nx:]
-        lim, nt, rho = self.limit, self.n_t, self.slack_weight
+        lim, nt = self.limit, self.n_t
         mixer, reach_rows = d.mixer, nm.reach_rows
         const = {3: np.broadcast_to(Dv / Dp, (n, na)), 4: -np.ones((n, ns)),
                  5: np.broadcast_to(mixer * Dv[None, :], (n, 8, na)),
                  6: np.broadcast_to(reach_rows * Dv[None, :], (n, 4, na)),
-                 9: -np.ones((n, nt, 1)), 12: -np.ones((n, nt, 1))}
+                 9: -np.ones((n, nt, 1))}
         gap_rows = np.concatenate([np.arange(gj, gj + ns) for gj in go])
         end_cols = np.concatenate([xo[j] + np.array(self.body) for j in ends])
         slack_cols = uo + na
-        torque_rows = np.concatenate([np.arange(cj + 12, cj + 12 + 2 * nt) for cj in co])
+        torque_rows = np.concatenate([np.arange(cj + 12, cj + 12 + nt) for cj in co])
         st = ExactPlanStats()
-        mu = 1.0
-        radius, prox = self.max_step, 0.0
-        cur = self._trial(Xb, Vb, r, v_ref, ends, mu)[1]
-        phis = []
+        cur = self._trial(Xb, Vb, r, v_ref, ends, 1.0, self.slack_weights[0])[1]
+        if cur is None:
+            raise ValueError("the plan's states and commands leave the exact map's domain")
 
-        def set_rows(qd, defects_rhs, torque):
+        def set_rows(qd, defects_rhs, torque, sign):
             """The rows that change within an iteration: the defects and the torques."""
             qd["lba"][gap_rows] = qd["uba"][gap_rows] = -defects_rhs.ravel()
             for j in range(n):
                 t = co[j] + 12
-                qd["uba"][t:t + nt] = self.torque_margin - torque[j] / lim
-                qd["uba"][t + nt:t + 2 * nt] = self.torque_margin + torque[j] / lim
+                qd["uba"][t:t + nt] = self.torque_margin - sign[j] * torque[j] / lim
 
         def qp(qd):
             t1 = time.perf_counter()
@@ -344,113 +338,126 @@ class ExactPlanProblem:
             dX = np.array([w[xo[j]:xo[j] + ns] for j in range(n + 1)]) * Ds
             dV = np.array([w[uo[j]:uo[j] + na] for j in range(n)]) * Dv
             return w, dX, dV, sol
-        if cur is None:
-            raise ValueError("the plan's states and commands leave the exact map's domain")
-        for it in range(1, max_iter + 1):
-            F, T, cost, defects, end, eps = cur
-            t0 = time.perf_counter()
-            Jx, Jv, Jp = self.jacobians(Xb, Vb)
-            T, Tv, Tp = self.torques(Vb, Xb[:-1, nx:])
-            st.model_s += time.perf_counter() - t0
-            vals = [Jx * Dx[None, None, :] / Dx[None, :, None],
-                    Jp * Dp[None, None, :] / Dx[None, :, None],
-                    Jv * Dv[None, None, :] / Dx[None, :, None],
-                    const[3], const[4], const[5], const[6],
-                    Tv * Dv[None, None, :] / lim, Tp * Dp[None, None, :] / lim, const[9],
-                    -Tv * Dv[None, None, :] / lim, -Tp * Dp[None, None, :] / lim, const[12]]
-            a = ca.DM(S["sp"], np.concatenate([np.ravel(x) for x in vals])[S["order"]])
-            lba, uba = np.zeros(S["n_con"]), np.zeros(S["n_con"])
-            lbx, ubx = np.full(S["n_var"], -np.inf), np.full(S["n_var"], np.inf)
-            g = np.zeros(S["n_var"])
-            z_bar = d.z_orbit + Vb @ mixer.T
-            reach = nm.reach_0 + Vb @ reach_rows.T
-            for j in range(n):
-                cj, uj, xj = co[j], uo[j], xo[j]
-                lba[cj:cj + 8], uba[cj:cj + 8] = nm.lo - z_bar[j], nm.hi - z_bar[j]
-                lba[cj + 8:cj + 12], uba[cj + 8:cj + 12] = -np.inf, nm.smax - reach[j]
-                lbx[uj:uj + na], ubx[uj:uj + na] = -radius, radius
-                g[xj:xj + ns] = 2 * Ds * self.Q * (Xb[j] - r[j])
-                g[uj:uj + na] = 2 * Dv * self.R * (Vb[j] - v_ref[j])
-            lba[torque_rows] = -np.inf
-            lbx[slack_cols], g[slack_cols] = 0.0, rho
-            g[xo[n]:xo[n] + ns] = 2 * self._terminal_weight() * (Xb[n] - r[n]) / Ds
-            lbx[:ns] = ubx[:ns] = 0.0  # xi_0: the orbit
-            lbx[end_cols] = ubx[end_cols] = end  # the body at the planned end
 
-            hk = S["h"] + prox
-            hk[slack_cols] = S["h"][slack_cols]
-            qd = {"h": ca.DM(S["H"].sparsity(), hk), "g": g, "a": a, "lba": lba, "uba": uba,
-                  "lbx": lbx, "ubx": ubx}
+        for rho in self.slack_weights:
+            # each slack weight from the previous one's iterate (a continuation: the first,
+            # low, weight lets the iterate become a trajectory of the map first; the higher
+            # ones then take the torque down to what the plan needs)
+            mu, radius, prox, phis = 1.0, self.max_step, 0.0, []
+            h0 = S["h"].copy()
+            h0[slack_cols] = 2 * rho
+            st.converged = st.stationary = False
+            for it in range(1, max_iter + 1):
+                F, T, cost, defects, end, eps = cur
+                t0 = time.perf_counter()
+                Jx, Jv, Jp = self.jacobians(Xb, Vb)
+                T, Tv, Tp = self.torques(Vb, Xb[:-1, nx:])
+                st.model_s += time.perf_counter() - t0
+                # each torque row on the side its sample is on now: the other side is the
+                # limit's full width away (one-sided rows halve the QP's time; the exact check
+                # and the merit take both signs)
+                sign = np.where(T >= 0, 1.0, -1.0)
+                sg = sign[:, :, None] / lim
+                vals = [Jx * Dx[None, None, :] / Dx[None, :, None],
+                        Jp * Dp[None, None, :] / Dx[None, :, None],
+                        Jv * Dv[None, None, :] / Dx[None, :, None],
+                        const[3], const[4], const[5], const[6],
+                        sg * Tv * Dv[None, None, :], sg * Tp * Dp[None, None, :], const[9]]
+                a = ca.DM(S["sp"], np.concatenate([np.ravel(x) for x in vals])[S["order"]])
+                lba, uba = np.zeros(S["n_con"]), np.zeros(S["n_con"])
+                lbx, ubx = np.full(S["n_var"], -np.inf), np.full(S["n_var"], np.inf)
+                g = np.zeros(S["n_var"])
+                z_bar = d.z_orbit + Vb @ mixer.T
+                reach = nm.reach_0 + Vb @ reach_rows.T
+                for j in range(n):
+                    cj, uj, xj = co[j], uo[j], xo[j]
+                    lba[cj:cj + 8], uba[cj:cj + 8] = nm.lo - z_bar[j], nm.hi - z_bar[j]
+                    lba[cj + 8:cj + 12], uba[cj + 8:cj + 12] = -np.inf, nm.smax - reach[j]
+                    lbx[uj:uj + na], ubx[uj:uj + na] = -radius, radius
+                    g[xj:xj + ns] = 2 * Ds * self.Q * (Xb[j] - r[j])
+                    g[uj:uj + na] = 2 * Dv * self.R * (Vb[j] - v_ref[j])
+                lba[torque_rows] = -np.inf
+                lbx[slack_cols], g[slack_cols] = 0.0, rho
+                g[xo[n]:xo[n] + ns] = 2 * self._terminal_weight() * (Xb[n] - r[n]) / Ds
+                lbx[:ns] = ubx[:ns] = 0.0  # xi_0: the orbit
+                lbx[end_cols] = ubx[end_cols] = end  # the body at the planned end
 
-            set_rows(qd, defects, T)
-            failures = st.qp_failures
-            w, dX, dV, sol = qp(qd)
-            if st.qp_failures == failures:  # (an unfinished QP's multipliers are not used)
-                lam = np.r_[np.abs(sol["lam_a"].full().ravel())[gap_rows],
-                            np.abs(sol["lam_x"].full().ravel())[end_cols]]
-                mu = max(mu, 1.5 * float(lam.max()))
-            # the merit's decrease the QP predicts (its linearised constraints met; the QP's
-            # objective holds the slack's price, rho (eps + eps^2), in full)
-            phi0 = self._merit(cost, defects, end, eps, mu)
-            m_dec = max(phi0 - (cost + 0.5 * float(w @ (S["h"] * w)) + float(g @ w)), 0.0)
-            qp_step = float(np.max(np.abs(dV / Dv)))
-            phi, new = self._trial(Xb + dX, Vb + dV, r, v_ref, ends, mu)
-            alpha, how = 1.0, "full"
-            if phi > phi0 - 1e-4 * m_dec and new is not None:
-                # a second-order correction (the Maratos effect of the exact penalty: a full
-                # step near the solution raises the defects at second order): the same QP
-                # with the defects and torques of the trial point, less the step's linear part
-                Tn = new[1]
-                lin_t = (np.einsum("jtk,jk->jt", Tv, dV)
-                         + np.einsum("jtk,jk->jt", Tp, dX[:-1, nx:]))
-                set_rows(qd, defects + new[3], Tn - lin_t)
-                _, dXc, dVc, _ = qp(qd)
-                phi, new = self._trial(Xb + dXc, Vb + dVc, r, v_ref, ends, mu)
-                if phi <= phi0 - 1e-4 * m_dec:
-                    dX, dV, how = dXc, dVc, "corrected"
-            if how == "full" and phi > phi0 - 1e-4 * m_dec:
-                alpha, how = 0.5, "backtracked"
-                while alpha >= 1e-4:
-                    phi, new = self._trial(Xb + alpha * dX, Vb + alpha * dV, r, v_ref, ends,
-                                           mu)
-                    if phi <= phi0 - 1e-4 * alpha * m_dec:
-                        break
-                    alpha *= 0.5
-            if new is None:  # not finite anywhere along the step: stay, with more damping
-                alpha, how = 0.0, "rejected"
-            else:  # (the smallest step tried where none decreased the merit)
-                Xb, Vb, cur = Xb + alpha * dX, Vb + alpha * dV, new
-            probe = prox == 0.0
-            # the proximal term and the trust region: smaller where full steps are taken
-            if how in ("full", "corrected"):
-                prox = prox / 10 if prox > 1e-2 else 0.0
-                radius = min(self.max_step, 2 * radius)
-            else:
-                prox = max(1.0, 10 * prox)
-                radius = max(0.05, 2 * alpha * radius)
-            st.iterations = it
-            st.defect_max = float(np.max(np.abs(cur[3])))
-            st.end_max = float(np.max(np.abs(cur[4]), initial=0.0))
-            st.slack_max = float(np.max(cur[5]))
-            st.history.append({"iteration": it, "cost": cur[2], "defect_max": st.defect_max,
-                               "end_max": st.end_max, "slack_max": st.slack_max,
-                               "alpha": alpha, "step": how, "qp_step": qp_step, "mu": mu,
-                               "prox": prox, "radius": radius})
-            if progress is not None:
-                progress(st.history[-1])
-            feasible = st.defect_max < tol and st.end_max < tol
-            phis.append(self._merit(cur[2], cur[3], cur[4], cur[5], mu))
-            if feasible and len(phis) > stall_beats and \
-                    phis[-stall_beats - 1] - phis[-1] <= stall_tol * abs(phis[-1]):
-                # feasible and the merit no longer falls: stationary in practice (where the
-                # torque rows are active the line search takes ever smaller steps)
-                st.stationary = True
-                break
-            if feasible and qp_step < step_tol:
-                if probe:  # a QP step without the proximal term, as small: a KKT point
-                    st.converged = True
+                hk = h0 + prox
+                hk[slack_cols] = h0[slack_cols]
+                qd = {"h": ca.DM(S["H"].sparsity(), hk), "g": g, "a": a, "lba": lba,
+                      "uba": uba, "lbx": lbx, "ubx": ubx}
+
+                set_rows(qd, defects, T, sign)
+                failures = st.qp_failures
+                w, dX, dV, sol = qp(qd)
+                if st.qp_failures == failures:  # (an unfinished QP's multipliers are not used)
+                    lam = np.r_[np.abs(sol["lam_a"].full().ravel())[gap_rows],
+                                np.abs(sol["lam_x"].full().ravel())[end_cols]]
+                    mu = max(mu, 1.5 * float(lam.max()))
+                # the merit's decrease the QP predicts (its linearised constraints met; the
+                # QP's objective holds the slack's price, rho (eps + eps^2), in full)
+                phi0 = self._merit(cost, defects, end, eps, mu, rho)
+                m_dec = max(phi0 - (cost + 0.5 * float(w @ (h0 * w)) + float(g @ w)), 0.0)
+                qp_step = float(np.max(np.abs(dV / Dv)))
+                phi, new = self._trial(Xb + dX, Vb + dV, r, v_ref, ends, mu, rho)
+                alpha, how = 1.0, "full"
+                if phi > phi0 - 1e-4 * m_dec and new is not None:
+                    # a second-order correction (the Maratos effect of the exact penalty: a
+                    # full step near the solution raises the defects at second order): the
+                    # same QP with the defects and torques of the trial point, less the step's
+                    # linear part
+                    Tn = new[1]
+                    lin_t = (np.einsum("jtk,jk->jt", Tv, dV)
+                             + np.einsum("jtk,jk->jt", Tp, dX[:-1, nx:]))
+                    set_rows(qd, defects + new[3], Tn - lin_t, sign)
+                    _, dXc, dVc, _ = qp(qd)
+                    phi, new = self._trial(Xb + dXc, Vb + dVc, r, v_ref, ends, mu, rho)
+                    if phi <= phi0 - 1e-4 * m_dec:
+                        dX, dV, how = dXc, dVc, "corrected"
+                if how == "full" and phi > phi0 - 1e-4 * m_dec:
+                    alpha, how = 0.5, "backtracked"
+                    while alpha >= 1e-4:
+                        phi, new = self._trial(Xb + alpha * dX, Vb + alpha * dV, r, v_ref,
+                                               ends, mu, rho)
+                        if phi <= phi0 - 1e-4 * alpha * m_dec:
+                            break
+                        alpha *= 0.5
+                if new is None:  # not finite anywhere along the step: stay, damped more
+                    alpha, how = 0.0, "rejected"
+                else:  # (the smallest step tried where none decreased the merit)
+                    Xb, Vb, cur = Xb + alpha * dX, Vb + alpha * dV, new
+                probe = prox == 0.0
+                # the proximal term and the trust region: smaller where full steps are taken
+                if how in ("full", "corrected"):
+                    prox = prox / 10 if prox > 1e-2 else 0.0
+                    radius = min(self.max_step, 2 * radius)
+                else:
+                    prox = max(1.0, 10 * prox)
+                    radius = max(0.05, 2 * alpha * radius)
+                st.iterations += 1
+                st.defect_max = float(np.max(np.abs(cur[3])))
+                st.end_max = float(np.max(np.abs(cur[4]), initial=0.0))
+                st.slack_max = float(np.max(cur[5]))
+                st.history.append({"iteration": it, "slack_weight": rho, "cost": cur[2],
+                                   "defect_max": st.defect_max, "end_max": st.end_max,
+                                   "slack_max": st.slack_max, "alpha": alpha, "step": how,
+                                   "qp_step": qp_step, "mu": mu, "prox": prox,
+                                   "radius": radius})
+                if progress is not None:
+                    progress(st.history[-1])
+                feasible = st.defect_max < tol and st.end_max < tol
+                phis.append(self._merit(cur[2], cur[3], cur[4], cur[5], mu, rho))
+                if feasible and len(phis) > stall_beats and \
+                        phis[-stall_beats - 1] - phis[-1] <= stall_tol * abs(phis[-1]):
+                    # feasible and the merit no longer falls: stationary in practice (where
+                    # the torque rows are active the line search takes ever smaller steps)
+                    st.stationary = True
                     break
-                prox = 0.0
+                if feasible and qp_step < step_tol:
+                    if probe:  # a QP step without the proximal term, as small: KKT
+                        st.converged = True
+                        break
+                    prox = 0.0
         st.wall_s = time.perf_counter() - t_start
         s = np.zeros((n + 1, len(d.states)))
         s[:, idx] = Xb - nm.xi_orbit

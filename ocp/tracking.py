@@ -38,6 +38,7 @@ planned state (the LQR: -K (s - s_ref)).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -89,6 +90,15 @@ class Plan:
 
     def commands_over(self, k: int, n: int) -> np.ndarray:
         return np.array([self.command(j) for j in range(k, k + n)])
+
+    def on(self, states: list[str]) -> Plan:
+        """The same plan in another design's state list (another set of sensors on the same
+        plant and orbit): the states both have carried over, the others (sensor filters) 0."""
+        s = np.zeros((len(self.s), len(states)))
+        for j, name in enumerate(states):
+            if name in self.states:
+                s[:, j] = self.s[:, self.states.index(name)]
+        return dataclasses.replace(self, s=s, states=list(states))
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "n_beats": self.n_beats, "model": self.model,

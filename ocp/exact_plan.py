@@ -232,9 +232,13 @@ class ExactPlanProblem:
 
     def _terminal_weight(self) -> np.ndarray:
         """Scaled weight of the last node's state beyond the body (held by equality): the wings
-        and the previous command at their typical sizes."""
+        and the previous command, 1e4 per typical size squared, so that the plan ends near
+        the orbit's wings and a zero command, the hover the trackers take past its end
+        (Plan.state). With 1 the turns ended 2-4 deg of command and ~0.1 of the wings' rate
+        scale away from it, and the LQR's hover after the 80-wingbeat saccade turned 1.7 deg
+        off the heading from that jump."""
         w = np.zeros(self.ns)
-        w[self.rest] = 1.0
+        w[self.rest] = 1e4
         return w
 
     # --- the merit ---------------------------------------------------------------------------
@@ -261,12 +265,15 @@ class ExactPlanProblem:
 
     # --- the SQP ----------------------------------------------------------------------------
 
-    def _ends(self, n_plan: int, n: int) -> list[int]:
-        return sorted({n_plan, n})
+    def _ends(self, n_plan: int, n: int) -> list[tuple[int, list[int]]]:
+        """The nodes held by equality and which of xi: the body at the planned end and at the
+        last node. (All of xi at the last node, the wings on the orbit and the previous
+        command zero, made every QP of the 5 mm climb fail: the wings are held by the
+        terminal weight instead.)"""
+        return [(j, self.body) for j in sorted({n_plan, n})]
 
     def _end_rows(self, X, r, ends) -> np.ndarray:
-        Ds = self.Ds[self.body]
-        return np.concatenate([(r[j, self.body] - X[j, self.body]) / Ds for j in ends])
+        return np.concatenate([(r[j, i] - X[j, i]) / self.Ds[i] for j, i in ends])
 
     def _trial(self, X, V, r, v_ref, ends, mu, rho):
         """(merit, pieces) of a trajectory; merit inf where the map is not finite."""
@@ -312,7 +319,7 @@ class ExactPlanProblem:
                  6: np.broadcast_to(reach_rows * Dv[None, :], (n, 4, na)),
                  9: -np.ones((n, nt, 1))}
         gap_rows = np.concatenate([np.arange(gj, gj + ns) for gj in go])
-        end_cols = np.concatenate([xo[j] + np.array(self.body) for j in ends])
+        end_cols = np.concatenate([xo[j] + np.array(i) for j, i in ends])
         slack_cols = uo + na
         torque_rows = np.concatenate([np.arange(cj + 12, cj + 12 + nt) for cj in co])
         st = ExactPlanStats()

@@ -1258,16 +1258,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--maneuver-beats", default=None, metavar="N", type=_positive_int(
         1, 400, "the planner's horizon"),
                    help="plan the maneuver at minimum effort in N wingbeats (default: minimum "
-                        "time; a 33 mm climb plans in ~30 s, a 90 deg turn in minutes)")
+                        "time; a 33 mm climb plans in ~30 s, a 90 deg turn in minutes). On "
+                        "the exact map a 30 deg turn flies inside the torque limit in 45 "
+                        "wingbeats (not in 30), the saccade in 80 (not in 40 or 60)")
     p.add_argument("--plan", default=None, metavar="FILE",
                    help="track the plan in FILE (maneuver_KIND.json of vifs maneuver --out) "
                         "instead of planning one")
     p.add_argument("--plan-model", default="exact", choices=["exact", "averaged"],
                    help="what the loop tracks: the plan re-solved on the exact one-wingbeat "
-                        "map near the planner's (default; ocp.exact_plan, 1-3 s for a climb, "
-                        "up to ~1 min for a 90 deg turn; its open-loop end error and peak "
-                        "torque are reported), or the planner's averaged plan projected onto "
-                        "the 6 control axes (not flyable for turns of 30 deg and more)")
+                        "map near the planner's, in its wingbeats (default; ocp.exact_plan: "
+                        "~2 s for a 5 mm climb in 30 wingbeats, 2-4 min for a 30 deg turn or "
+                        "the saccade; the report gives its open-loop end error and peak "
+                        "torque, and warns where it needs more than the torque limit), or the "
+                        "planner's averaged plan projected onto the 6 control axes (not "
+                        "flyable for turns of 30 deg and more)")
     p.add_argument("--prediction-model", default="wingbeat", choices=["wingbeat", "averaged"],
                    help="the NMPC's prediction model: the exact one-wingbeat map (default) or "
                         "the averaged model's sensitivities on the exact map's values")

@@ -7,8 +7,8 @@ projects that plan onto the axes. For climbs, hops and 10 deg turns the projecte
 close enough to track; a coning turn of 30 deg or more, or the saccade, is not a trajectory of
 this plant inside its torque limit, and both trackers lose the vehicle (docs/control.md).
 
-`exact_plan` takes such a Plan (design coordinates) as the starting guess and as the reference
-to stay near, and solves, to convergence, the multiple-shooting problem over the whole plan on
+`ExactPlanProblem.solve` takes such a Plan (design coordinates) as the starting guess and as
+the reference to stay near, and solves the multiple-shooting problem over the whole plan on
 the plant the NMPC predicts with (ocp.nmpc.WingbeatPrediction: the full flapping model flown
 through its thorax by the generator, one shooting interval per wingbeat, state xi = body,
 wings and the previous command's axes):
@@ -20,30 +20,42 @@ wings and the previous command's axes):
                turned and moved as planned),
                z_orbit + M v_j inside the control parameters' ranges, the rotation timing's
                bound and the stroke reach (the NMPC's),
-               |torque_i(v_j, v_{j-1})| <= margin limit + eps_j limit at every phase i of the
-               torque model (ocp.design.TorqueModel.exact, both signs, every wingbeat),
+               sign_i torque_i(v_j, v_{j-1}) <= margin limit + eps_j limit, eps_j >= 0, at
+               every phase i of the torque model (ocp.design.TorqueModel.exact, 32 phases x 4
+               channels, every wingbeat), each on the side its sample is on,
 
 n = n_plan + hover_beats (hover at the end state after the plan), Q, R Bryson's weights of the
-NMPC (the LQR's scales, input weight `input_weight`), W the wings' and previous command's
-typical sizes at the last node (they are not held by the equality). The torque rows are soft
-(the QP is always feasible); the converged slack is what the plan needs beyond the limit: a
-plan is flyable where it is zero.
+NMPC (the LQR's scales, input weight 3), W heavy on the wings and the previous command at the
+last node (the body there is held by equality), so that the hover the trackers take past the
+plan starts where the plan ends. The torque rows are soft (the QP is always feasible): the
+slack left is what the plan needs beyond margin x limit; a plan is flyable inside the margin
+where it is zero, inside the limit where the peak flown torque is (the check below).
 
 Method: Gauss-Newton SQP (the Hessian is the cost's, constant and diagonal), each step one
-structured QP (HPIPM, the NMPC's settings) in the scaled deviations from the current
-trajectory, globalised by a backtracking line search on the exact-penalty merit
-f + mu |defects|_1 + rho (eps + eps^2) (mu above the QP's largest multiplier of the dynamics and
-the end rows), a trust region of `max_step` axis scales on the commands' change per iteration,
-stopped when the defects, the end rows and the step are below tolerance. The exact map's values
-and Jacobians are the NMPC's compiled ones (the mapped values in chunks of its horizon, the
-Jacobians node by node), the torque rows the design's torque model with its Jacobians.
+structured QP (HPIPM with its stage structure, mode "robust": "speed" stopped at its minimum
+step on every QP with the end rows) in the scaled deviations from the current trajectory,
+globalised by a line search on the exact-penalty merit f + mu |defects|_1 + rho (eps + eps^2)
+(mu 1.5 x the QP's largest multiplier of the dynamics and end rows) with a second-order
+correction (the Maratos effect stalled the line search near the solution), and a proximal term
+and a trust region on the commands that shrink where full steps fail and grow where they are
+taken. A continuation in rho: 1e4 first (the iterate becomes a trajectory of the map), then
+1e6 from it (the torque comes down to what the plan needs; 1e6 from the start stalled). Stops
+at a KKT point (the QP's step without the proximal term below step_tol, defects and end rows
+below tol), or where feasible and the merit no longer falls, or at max_iter per stage; the
+stats say which. The exact map's values and Jacobians are the NMPC's compiled ones (values in
+chunks of its horizon, Jacobians node by node), the torque rows the design's torque model.
 
-Checks (`ExactPlan.check`, tests/test_exact_plan.py): the plan's commands rolled out open loop
-through the exact map from the orbit, wingbeat after wingbeat (no shooting: the defects and the
-plant's instability, |mu| = 1.05 a wingbeat, accumulate), and, independently, through the
-plant's own Simulator (vifs_sym.integrators: the compiled wingbeat of the closed loop), give
-the end state flown against the planned end and the peak commanded torque over every
-integration step against the limit.
+Measured (blowfly, 2 shared cores at load ~4-6, docs/control.md): the 5 mm climb in 30
+wingbeats converges in 8-9 iterations, ~1-2 s; the 30 deg turn in 45 and the saccade (33 mm,
+90 deg) in 80 run their 2 x 150 iterations, 2-4 min (QP ~60 %, the map and torque rows ~20 %),
+ending feasible (defects < 1e-4 Bryson units) without the KKT test met.
+
+Checks (`check_plan`, tests/test_exact_plan.py): the plan's commands flown open loop from the
+orbit, wingbeat after wingbeat (no shooting: the defects and the plant's instability, |mu| =
+1.05 a wingbeat, accumulate), through the exact map and, independently, through the plant's
+own Simulator (vifs_sym.integrators: the compiled wingbeat of the closed loop), give the end
+state flown against the planned end and the peak commanded torque over every integration step
+against the limit.
 """
 
 from __future__ import annotations

@@ -79,3 +79,18 @@ def test_plan_model_refused_in_one_line(capsys):
                  "--plan-model", "bogus"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--plan-model" in err[0] and "bogus" in err[0], err
+
+
+def test_lqr_flies_the_exact_plan_and_the_report_says_what_it_tracked(blowfly, design, plan):
+    """With the true state the exact plan's feedforward is the flight: the LQR adds nothing."""
+    from analysis.closed_loop import ClosedLoop, Scenario
+    from analysis.flight_report import format_flight
+
+    sc = Scenario(controller="lqr", feedback="truth", duration=0.1, start={},
+                  maneuver=ManeuverSpec(plan_file=str(PLAN)))
+    r = ClosedLoop(blowfly, sc, design=design, plan=plan).fly()
+    tr = r.summary["tracking"]
+    assert tr["position_max_m"] < 1e-8 and tr["attitude_max_deg"] < 1e-6
+    assert r.summary["plan"]["model"] == "exact"
+    text = format_flight(r)
+    assert "solved on the exact one-wingbeat map" in text and "WARNING" not in text

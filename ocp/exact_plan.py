@@ -107,6 +107,15 @@ class ExactPlanProblem:
     def __init__(self, design: DesignModel, input_weight: float = 3.0,
                  torque_margin: float = 0.95, slack_weights=(1e4, 1e6),
                  max_step: float = 10.0, compiled: bool = True, nmpc: NonlinearMPC | None = None):
+        """input_weight: the weights' (Bryson's, the NMPC's default); torque_margin: the torque
+        rows' bound, a fraction of the limit; slack_weights: the continuation's weights of the
+        torque slack (each stage from the previous one's iterate); max_step: the commands'
+        trust region, in axis scales."""
+        if not 0 < torque_margin <= 1:
+            raise ValueError(f"torque_margin = {torque_margin}; expected a fraction of the "
+                             "limit in (0, 1]")
+        if not slack_weights or min(slack_weights) <= 0:
+            raise ValueError(f"slack_weights = {slack_weights!r}; expected positive weights")
         # the NMPC that tracks the plan holds every piece this problem shares with it: the
         # exact map, the weights and scales, the command ranges, the rotation-timing bound and
         # the stroke reach (a horizon of 5, cheap to build, its compiled Functions cached)
@@ -307,6 +316,8 @@ class ExactPlanProblem:
         where feasible to tol and the merit fell by less than stall_tol (relative) over
         stall_beats iterations (stationary). Returns the last iterate
         whether converged or not (its stats say which)."""
+        if hover_beats < 0:
+            raise ValueError(f"hover_beats = {hover_beats}; expected >= 0 wingbeats")
         t_start = time.perf_counter()
         nm, d = self.nmpc, self.design
         ns, na, nx = self.ns, self.na, self.nx

@@ -94,3 +94,12 @@ def test_lqr_flies_the_exact_plan_and_the_report_says_what_it_tracked(blowfly, d
     assert r.summary["plan"]["model"] == "exact"
     text = format_flight(r)
     assert "solved on the exact one-wingbeat map" in text and "WARNING" not in text
+
+
+def test_exact_plan_problem_refuses_bad_settings_by_name(design):
+    from ocp.exact_plan import ExactPlanProblem
+
+    with pytest.raises(ValueError, match="torque_margin = 1.5"):
+        ExactPlanProblem(design, torque_margin=1.5)
+    with pytest.raises(ValueError, match="slack_weights"):
+        ExactPlanProblem(design, slack_weights=(0.0,))

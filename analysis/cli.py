@@ -874,14 +874,16 @@ def _fly_maneuver(args):
         if not Path(args.plan).is_file():
             raise UsageError(f"--plan: {_cut(args.plan)!r} is not a file; expected a "
                              "maneuver_KIND.json written by vifs maneuver --out")
-        return ManeuverSpec(kind=args.maneuver or "plan", plan_file=args.plan)
+        return ManeuverSpec(kind=args.maneuver or "plan", plan_file=args.plan,
+                            plan_model=args.plan_model)
     if args.maneuver is None:
         if args.maneuver_size is not None or args.maneuver_beats is not None:
             raise UsageError("--maneuver-size and --maneuver-beats need --maneuver KIND")
         return None
     kind = args.maneuver
     size = None if args.maneuver_size is None else _maneuver_size(kind, args.maneuver_size)
-    return ManeuverSpec(kind=kind, size=size, beats=args.maneuver_beats)
+    return ManeuverSpec(kind=kind, size=size, beats=args.maneuver_beats,
+                        plan_model=args.plan_model)
 
 
 def _fly_loop(ins, sc):
@@ -1256,10 +1258,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--maneuver-beats", default=None, metavar="N", type=_positive_int(
         1, 400, "the planner's horizon"),
                    help="plan the maneuver at minimum effort in N wingbeats (default: minimum "
-                        "time; a 33 mm climb plans in ~30 s, a 90 deg turn in minutes)")
+                        "time; a 33 mm climb plans in ~30 s, a 90 deg turn in minutes). On "
+                        "the exact map a 30 deg turn flies inside the torque limit in 45 "
+                        "wingbeats (not in 30), the saccade in 80 (not in 40 or 60)")
     p.add_argument("--plan", default=None, metavar="FILE",
                    help="track the plan in FILE (maneuver_KIND.json of vifs maneuver --out) "
                         "instead of planning one")
+    p.add_argument("--plan-model", default="exact", choices=["exact", "averaged"],
+                   help="what the loop tracks: the plan re-solved on the exact one-wingbeat "
+                        "map near the planner's, in its wingbeats (default; ocp.exact_plan: "
+                        "~2 s for a 5 mm climb in 30 wingbeats, 2-4 min for a 30 deg turn or "
+                        "the saccade; the report gives its open-loop end error and peak "
+                        "torque, and warns where it needs more than the torque limit), or the "
+                        "planner's averaged plan projected onto the 6 control axes (not "
+                        "flyable for turns of 30 deg and more)")
     p.add_argument("--prediction-model", default="wingbeat", choices=["wingbeat", "averaged"],
                    help="the NMPC's prediction model: the exact one-wingbeat map (default) or "
                         "the averaged model's sensitivities on the exact map's values")

@@ -38,6 +38,7 @@ planned state (the LQR: -K (s - s_ref)).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -64,6 +65,8 @@ class Plan:
     kind: str = "plan"
     lost: dict = field(default_factory=dict)
     offset: dict = field(default_factory=dict)
+    model: str = "averaged"  # what the plan was solved on (ocp.exact_plan: "exact")
+    check: dict = field(default_factory=dict)  # a verification's figures, where one was run
 
     @property
     def n_beats(self) -> int:
@@ -88,9 +91,19 @@ class Plan:
     def commands_over(self, k: int, n: int) -> np.ndarray:
         return np.array([self.command(j) for j in range(k, k + n)])
 
+    def on(self, states: list[str]) -> Plan:
+        """The same plan in another design's state list (another set of sensors on the same
+        plant and orbit): the states both have carried over, the others (sensor filters) 0."""
+        s = np.zeros((len(self.s), len(states)))
+        for j, name in enumerate(states):
+            if name in self.states:
+                s[:, j] = self.s[:, self.states.index(name)]
+        return dataclasses.replace(self, s=s, states=list(states))
+
     def to_dict(self) -> dict:
-        return {"kind": self.kind, "n_beats": self.n_beats, "projection_lost": self.lost,
-                "state_offset": self.offset}
+        return {"kind": self.kind, "n_beats": self.n_beats, "model": self.model,
+                "projection_lost": self.lost, "state_offset": self.offset,
+                **({"check": self.check} if self.check else {})}
 
 
 def load_plan(path) -> dict:
@@ -137,10 +150,24 @@ def _acceleration_projection(averaged, x_plan, z_plan, z_hover, M, v0, scale,
     out = v0.copy()
     for k in range(len(z_plan)):
         target = fn(x_plan[k], z_plan[k])[0].full().ravel()
+        ak, Jk = (m.full() for m in fn(x_plan[k], z_hover + M @ out[k]))
+        res = np.linalg.norm(target - ak.ravel())
         for _ in range(iterations):
-            ak, Jk = (m.full() for m in fn(x_plan[k], z_hover + M @ out[k]))
             step = np.linalg.lstsq(Jk, target - ak.ravel(), rcond=None)[0]
+            # a step is taken only where it lowers the residual (halved up to 10 times):
+            # the full Gauss-Newton steps ran away on the turns of 30 deg and more (axes of
+            # 10^3-10^5 deg at the coning turn's states, where the accelerations asked for
+            # are out of the axes' reach)
+            for _ in range(10):
+                an, Jn = (m.full() for m in fn(x_plan[k], z_hover + M @ (out[k] + step)))
+                rn = np.linalg.norm(target - an.ravel())
+                if rn < res:
+                    break
+                step = step / 2
+            else:
+                break
             out[k] += step
+            ak, Jk, res = an, Jn, rn
             if np.max(np.abs(step)) < 1e-10:
                 break
     return out

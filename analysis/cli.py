@@ -8,7 +8,7 @@
     vifs terrain [--out DIR]     terrain following by optic flow (reference Fig. 17)
     vifs fly [--out DIR]         closed-loop hover recovery under MPC or LQR (the main job)
     vifs wingbeat [--objective]  optimal hovering wingbeat by direct collocation
-    vifs maneuver --kind KIND    minimum-time yaw turn, lateral hop, climb or saccade, hover to hover
+    vifs maneuver --kind KIND    minimum-time yaw turn, hop, climb or saccade, hover to hover
 
 Common options (every subcommand): --species NAME_OR_TOML, --set SECTION.KEY=VALUE (repeatable),
 --json (one JSON object on stdout and nothing else there; SI units, named in each key), --debug

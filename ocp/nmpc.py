@@ -351,6 +351,9 @@ class NonlinearMPC(Controller):
         li = [self.xi_names.index(n) for n in self.lqr.states]
         P[np.ix_(li, li)] = self.lqr.P
         self.Q, self.P, self.R = Q, P, self.weights.R
+        names = self.xi_names
+        self._yaw = names.index("yaw") if "yaw" in names else None
+        self._xy = [names.index(n) for n in ("x", "y")] if "x" in names else []
         self.slack_weight = slack_weight
         self.torque_margin, self.torque_target = torque_margin, torque_target
         self.max_torque_rounds = max_torque_rounds
@@ -513,7 +516,17 @@ class NonlinearMPC(Controller):
                 Hd[uo[j] + na, uo[j] + na] = 2.0 * self.slack_weight
         Hd[xo[N]:, xo[N]:] = 2 * Ps
         Hd = 0.5 * (Hd + Hd.T)
-        self._H = H = ca.sparsify(ca.DM(Hd))
+        # the terminal block dense in the sparsity, its nonzeros' places kept: the cost-to-go
+        # is turned into the reference's heading each wingbeat (_terminal_cost)
+        mask = Hd != 0
+        mask[xo[N]:, xo[N]:] = True
+        col, row = np.nonzero(mask.T)  # column-major, CasADi's order of the nonzeros
+        sp = ca.Sparsity.triplet(self.n_var, self.n_var, row.tolist(), col.tolist())
+        self._H = H = ca.DM(sp, Hd[row, col])
+        where = {(i, j): k for k, (i, j) in enumerate(zip(row, col, strict=True))}
+        self._h_terminal = np.array([[where[(xo[N] + i, xo[N] + j)] for j in range(ns)]
+                                     for i in range(ns)])
+        self._terminal_key, self._terminal = 0.0, self.P
         opts = {"N": N, "nx": [ns] * (N + 1), "nu": nu + [0], "ng": ng, "error_on_fail": False,
                 "hpipm": {"iter_max": 100, "mode": "speed",
                           # its default residual tolerances (1e-8 on the gradient) are not
@@ -668,7 +681,7 @@ class NonlinearMPC(Controller):
         a += self._a_const
         g[:] = self._g0
         g[self._ix_x[:N]] = 2 * Ds * ((Xb[:N] - r[:N]) @ self.Q)
-        g[self._ix_x[N]] = 2 * Ds * ((Xb[N] - r[N]) @ self.P)
+        g[self._ix_x[N]] = 2 * Ds * ((Xb[N] - r[N]) @ self._terminal_cost(r[N]))
         g[self._ix_u] = 2 * Dv * ((Vb - v_ref) @ self.R)
         lba[:], uba[:] = self._lba0, self._uba0
         lba[self._ix_gap] = uba[self._ix_gap] = -self.defects / Ds
@@ -678,6 +691,33 @@ class NonlinearMPC(Controller):
         if self.n_t:
             uba[self._ix_tq] = self.torque_margin - self.sign * Tu / lim
         return t_model
+
+    def _terminal_cost(self, r_end) -> np.ndarray:
+        """The terminal cost's matrix, set into the QP's Hessian where it changed. Where the
+        horizon ends inside a planned maneuver it is the stage cost Q: P, the LQR's
+        cost-to-go, is that of hover, and at the end of a horizon in mid-maneuver (tilted,
+        moving, turning) it pulled the saccade's tracker off its plan until it tumbled
+        (with Q it tracked). Where the horizon ends at hover it is P at the reference's
+        heading: the orbit's positions are inertial, and hovering turned by psi the same
+        deviation in the turned frame costs the same, so P_psi = T' P T with T turning the
+        horizontal position deviation by -psi (velocities and rates are body-frame,
+        attitudes angles: unchanged)."""
+        if self.plan is not None and self.k + self.N < self.plan.n_beats:
+            key, M = "stage", self.Q
+        elif not self._xy:  # no positions in the state: nothing turns
+            key, M = 0.0, self.P
+        else:
+            key = psi = float(r_end[self._yaw] - self.xi_orbit[self._yaw])
+            M = self.P
+            if psi:
+                T = np.eye(self.ns)
+                c, s = np.cos(psi), np.sin(psi)
+                T[np.ix_(self._xy, self._xy)] = [[c, s], [-s, c]]
+                M = T.T @ self.P @ T
+        if key != self._terminal_key:
+            self._qp_in["h"][self._h_terminal] = 2 * (self.Ds[:, None] * M * self.Ds[None, :])
+            self._terminal_key, self._terminal = key, M
+        return self._terminal
 
     def _first_node(self, xi0, check: bool = True) -> bool:
         """The feedback phase's model: the first node at the estimate xi0 (its value and

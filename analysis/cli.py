@@ -1206,7 +1206,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "minimum effort in --beats wingbeats. The optimum is re-simulated, and its "
                     "per-wingbeat kinematics are played open loop on the full flapping model; "
                     "the report says how far that ends from the averaged prediction. "
-                    "In minimum time a climb takes ~15 s, a hop ~1 min, a 90 deg turn ~2.5 "
+                    "In minimum time a climb takes ~15 s, a hop ~1 min, a 90 deg turn ~4 "
                     "min and a saccade ~4.5 min (2-core machine; the first run for a vehicle "
                     "compiles its model, ~1 min); --beats is quicker. --out DIR writes "
                     "maneuver_KIND.png and .json. Exit code 4 when the maneuver cannot be "

@@ -47,7 +47,7 @@ BEFORE = {"model": "quadrature", "compiled": False, "n_reference": 128,
 # measured on the 2-core machine (s per run), for the plan printed up front
 EXPECTED_S = {"wingbeat": 5, "climb": 30, "hop_fixed": 5, "hop_min_time": 600, "yaw": 600,
               "saccade": 900, "first": 100}
-EXPECTED_AFTER_S = {"climb": 12, "hop_fixed": 4, "hop_min_time": 60, "yaw": 140, "saccade": 260}
+EXPECTED_AFTER_S = {"climb": 12, "hop_fixed": 4, "hop_min_time": 65, "yaw": 225, "saccade": 255}
 # the maneuvers timed before and after: (name, kind, size in m or rad, wingbeats or None)
 COMPARED = [("climb", "climb", None, None), ("hop_fixed", "hop", 0.01, 20)]
 AFTER = [("hop_min_time", "hop", None, None), ("yaw", "yaw", None, None),

@@ -1260,7 +1260,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="plan the maneuver at minimum effort in N wingbeats (default: minimum "
                         "time; a 33 mm climb plans in ~30 s, a 90 deg turn in minutes). On "
                         "the exact map a 30 deg turn flies inside the torque limit in 45 "
-                        "wingbeats (not in 30), the saccade in 80 (not in 40 or 60)")
+                        "wingbeats (not in 30), the saccade in 100 (in 80 it needs ~5 %% "
+                        "more than the limit; not in 40 or 60)")
     p.add_argument("--plan", default=None, metavar="FILE",
                    help="track the plan in FILE (maneuver_KIND.json of vifs maneuver --out) "
                         "instead of planning one")

@@ -73,12 +73,17 @@ def _tracking_lines(s: dict) -> list[str]:
                    f"it ends {sim['end']['position_m'] * 1e3:.2g} mm from the planned end, "
                    f"peak torque {sim['peak_torque_Nm'] * 1e6:.2f} of "
                    f"{sim['torque_limit_Nm'] * 1e6:g} uN m")
-        if st["slack_max"] > 0:
-            out.append(f"              WARNING: this plan needs up to "
-                       f"{(plan['torque_margin'] + st['slack_max']) * 100:.0f} % of the torque "
-                       f"limit (its rows allow {plan['torque_margin'] * 100:.0f} %): not "
-                       "flyable inside the limit in these wingbeats (try more: "
+        need = plan["torque_margin"] + st["slack_max"]
+        if need > 1 or sim["peak_torque_Nm"] > sim["torque_limit_Nm"]:
+            out.append(f"              WARNING: this plan needs up to {need * 100:.0f} % of "
+                       f"the torque limit (its rows allow {plan['torque_margin'] * 100:.0f} "
+                       "%): not flyable inside the limit in these wingbeats (try more: "
                        "--maneuver-beats)")
+        elif st["slack_max"] > 0:
+            out.append(f"              note: this plan needs up to {need * 100:.0f} % of the "
+                       f"torque limit, more than its rows' {plan['torque_margin'] * 100:.0f} "
+                       "%: inside the limit, with little left for feedback (more wingbeats "
+                       "leave more: --maneuver-beats)")
     return out
 
 

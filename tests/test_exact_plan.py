@@ -103,3 +103,27 @@ def test_exact_plan_problem_refuses_bad_settings_by_name(design):
         ExactPlanProblem(design, torque_margin=1.5)
     with pytest.raises(ValueError, match="slack_weights"):
         ExactPlanProblem(design, slack_weights=(0.0,))
+
+
+def test_report_warns_only_where_the_plan_leaves_the_limit():
+    """An exact plan over its rows' margin but inside the limit gets a note; one that needs
+    more than the limit (by its slack or by the Simulator's peak) a warning."""
+    from analysis.flight_report import _tracking_lines
+
+    def lines(slack, peak):
+        s = {"tracking": {"planned_change": {"dx_m": 0.01}, "flown_change": {"dx_m": 0.01},
+                          "position_rms_m": 0.0, "position_max_m": 0.0,
+                          "attitude_rms_deg": 0.0, "attitude_max_deg": 0.0},
+             "plan": {"kind": "saccade", "n_beats": 103, "n_plan": 100, "model": "exact",
+                      "projection_lost": {}, "torque_margin": 0.95,
+                      "solve": {"converged": False, "stationary": False, "slack_max": slack},
+                      "check": {"solve_s": 1.0, "simulator": {
+                          "end": {"position_m": 0.0}, "peak_torque_Nm": peak,
+                          "torque_limit_Nm": 1e-5}}}}
+        return "\n".join(_tracking_lines(s))
+
+    assert "WARNING" not in lines(0.03, 9.8e-6) and "note: this plan needs up to 98 %" in \
+        lines(0.03, 9.8e-6)
+    assert "WARNING: this plan needs up to 103 %" in lines(0.08, 9.9e-6)
+    assert "WARNING" in lines(0.03, 1.01e-5)  # inside by its rows, over on the Simulator
+    assert "needs up to" not in lines(0.0, 9.0e-6)

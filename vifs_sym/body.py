@@ -38,6 +38,17 @@ def gravity_force(R, mass, gravity):
     return R.T @ ca.vertcat(0, 0, -mass * gravity)
 
 
+def rigid_body_derivative(xb, R, force_aero, torque_aero, P, v_air):
+    """d/dt of the 12 body states under a body-frame aerodynamic wrench, with gravity and the
+    body's linear damping (of the air-relative velocity v_air) and rotational damping added;
+    P: the named parameters (mass, Ixx, Iyy, Izz, gravity, damping, rotational_damping), R
+    the body-to-inertial rotation of xb's attitude."""
+    force = force_aero + gravity_force(R, P["mass"], P["gravity"]) - P["damping"] * v_air
+    torque = torque_aero - P["rotational_damping"] * BODY.get(xb, "angular_velocity")
+    inertia = ca.vertcat(P["Ixx"], P["Iyy"], P["Izz"])
+    return body_derivative(xb, force, torque, P["mass"], inertia)
+
+
 def body_derivative(xb, force_b, torque_b, mass, inertia):
     """d/dt of the 12 body states under the total body-frame wrench (inertia: principal Ixx,
     Iyy, Izz)."""

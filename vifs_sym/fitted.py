@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .body import BODY, body_derivative, gravity_force
+from .body import BODY, rigid_body_derivative
 from .controls import CONTROLS, control_bounds, control_layout, stroke_extents
 from .frames import euler_to_rotation
 from .model import FlightModel
@@ -315,10 +315,7 @@ class FittedAveragedModel:
         W = self.wrench.function(v, w, u)
         att = BODY.get(x, "attitude")
         R = euler_to_rotation(att[0], att[1], att[2])
-        force = W[:3] + gravity_force(R, P["mass"], P["gravity"]) - P["damping"] * v
-        torque = W[3:] - P["rotational_damping"] * w
-        inertia = ca.vertcat(P["Ixx"], P["Iyy"], P["Izz"])
-        xdot = body_derivative(x, force, torque, P["mass"], inertia)
+        xdot = rigid_body_derivative(x, R, W[:3], W[3:], P, v)  # still air
         self.dynamics = ca.Function(f"fitted_dynamics_{self.wrench.degree}", [x, u, p, t],
                                     [xdot], ["x", "u", "p", "t"], ["xdot"])
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from . import actuator as act
 from .aero import wing_aero_function
-from .body import BODY, BODY_STATE, body_derivative, gravity_force, stroke_to_body
+from .body import BODY, BODY_STATE, rigid_body_derivative, stroke_to_body
 from .controls import kinematic_bounds
 from .environment import Environment
 from .frames import euler_to_rotation
@@ -198,12 +198,8 @@ class FlightModel:
         out["aero_power"] = [p_aero]
         out["actuator_power"] = [p_act]
 
-        inertia = ca.vertcat(P["Ixx"], P["Iyy"], P["Izz"])
-        f_total = (force_b + gravity_force(R, P["mass"], P["gravity"])
-                   - P["damping"] * v_air)
-        t_total = torque_b - P["rotational_damping"] * w_b
         xb_dot = (ca.SX.zeros(BODY.size) if self.body_fixed
-                  else body_derivative(xb, f_total, t_total, P["mass"], inertia))
+                  else rigid_body_derivative(xb, R, force_b, torque_b, P, v_air))
         sensor_xdot, sensor_y = [], []
         for sensor in self.sensors:
             ns = len(sensor.state_names())

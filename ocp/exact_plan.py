@@ -70,6 +70,7 @@ import numpy as np
 from vifs_sym.body import BODY
 
 from .design import DesignModel
+from .maneuver import GROUPS
 from .nmpc import NonlinearMPC, _Mapped
 from .tracking import Plan
 
@@ -497,13 +498,12 @@ class ExactPlanProblem:
 
 
 def _body_error(x, target) -> dict:
-    """The body state x against the target: position (m), attitude (rad), velocity (m/s) and
-    rates (rad/s), each the largest component."""
+    """The body state x against the target, per block of the maneuvers' reports
+    (ocp.maneuver.GROUPS: position m, attitude rad, velocity m/s, rate rad/s), each the
+    largest component."""
     e = np.asarray(x, float) - np.asarray(target, float)
-    return {"position_m": float(np.max(np.abs(BODY.get(e, "position")))),
-            "attitude_rad": float(np.max(np.abs(BODY.get(e, "attitude")))),
-            "velocity_m_s": float(np.max(np.abs(BODY.get(e, "velocity")))),
-            "angular_velocity_rad_s": float(np.max(np.abs(BODY.get(e, "angular_velocity"))))}
+    return {f"{g}_{unit}": float(np.max(np.abs(BODY.get(e, block))))
+            for block, (g, unit) in GROUPS.items()}
 
 
 def check_plan(design: DesignModel, plan: Plan, n_plan: int | None = None,

@@ -604,8 +604,9 @@ class ManeuverProblem:
           weight RMS off the converged means (fitted) or ~1.4e-2 (16 phases: the quadrature
           of a moving body converges only like 1/n), the 512-phase reference 1.5e-4 (1.6e-3
           at most). A correction that grows from one round
-          to the next is taken in part (halved each time it grows, down to 1/8): the
-          reference's own small jumps move with the state.
+          to the next is taken in part (halved each time it grows, down to 1/8, and doubled
+          back towards the whole when it shrinks): the reference's own small jumps move with
+          the state.
         - torque: each wingbeat whose samples' bound is active, or whose peak input over
           256 phases along the trajectory (trajectory_torque_ratio) exceeds TORQUE_TARGET of
           the limit, gets the bound at which that peak would be at the target if the samples
@@ -625,11 +626,6 @@ class ManeuverProblem:
         re-solve after a change of the maneuver's size or of a limit takes a warm solve and
         the correction rounds the change needs. Returns (the Collocation, its last
         CollocationResult)."""
-        if warm is None:
-            x, z = start if start is not None else self.initial_guess(man, n)
-            xs = x / self.scale
-            if problem == "peak torque":
-                xs = np.c_[xs, np.full(n + 1, 1.0)]
         opts = {"mu_strategy": "adaptive", "max_iter": max_iter or self.max_iter}
         if problem == "time":
             # the time-optimal controls ride many constraints at once (torque, rates, tilt),
@@ -639,7 +635,12 @@ class ManeuverProblem:
                         acceptable_constr_viol_tol=1e-8)
         bias = np.zeros((n * self.degree, BODY.size))
         sample_bound = np.full(n, self.bound)
-        if warm is not None:
+        if warm is None:
+            x, z = start if start is not None else self.initial_guess(man, n)
+            xs = x / self.scale
+            if problem == "peak torque":
+                xs = np.c_[xs, np.full(n + 1, 1.0)]
+        else:
             if np.size(warm.p) != bias.size:
                 raise ValueError(f"warm: a solution of an NLP with {np.size(warm.p)} point "
                                  f"parameters; the {n}-wingbeat one has {bias.size}")

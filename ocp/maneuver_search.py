@@ -132,8 +132,8 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
         """The corrected minimum-effort maneuver in n wingbeats from a path stretched to n:
         first the NLP's own quadrature from it, then the corrections from that optimum (a
         corrected solve started that close converges in tens of iterations; one that takes
-        more is at the edge, where another n is the quicker answer). (result, the path
-        reached, for the next try)"""
+        more is at the edge, where another n is the quicker answer). A failure carries the
+        path reached (e.path), the next try's start."""
         start = resample(*path, n)
         if uncorrected_first:
             _, r = p.solve_nlp(man, n, "effort", start, max_iter=p.first_try_iter,
@@ -146,7 +146,7 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
         except OCPError as e:
             e.path = path
             raise
-        return p.result(man, n, r, "effort", [nlp_stats(r, n, "effort")]), path
+        return p.result(man, n, r, "effort", [nlp_stats(r, n, "effort")])
 
     # the corrected problem; 1, 3, 7, 15 wingbeats more while it has no solution (at the
     # edge the reference model can need several more than the NLP's own quadrature)
@@ -154,7 +154,7 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
     failed = first_n - 1  # the most wingbeats tried without a solution
     for i, n in enumerate(tries):
         try:
-            best, _ = corrected(n, path, converged)
+            best = corrected(n, path, converged)
             break
         except OCPError as e:
             solves.append(getattr(e, "stats", {}))
@@ -170,7 +170,7 @@ def minimum_time(problem: ManeuverProblem, man: Maneuver, n_guess: int = 20, n_m
     while n - failed > 1:
         m = (n + failed) // 2
         try:
-            best, _ = corrected(m, (best.x, best.z, float(n)), uncorrected_first=False)
+            best = corrected(m, (best.x, best.z, float(n)), uncorrected_first=False)
             n = m
         except OCPError as e:
             solves.append(getattr(e, "stats", {}))

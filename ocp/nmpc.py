@@ -73,8 +73,6 @@ The averaged model is built through `averaged_model` so that a faster one can be
 
 from __future__ import annotations
 
-import functools
-import subprocess
 import time
 
 import casadi as ca
@@ -82,9 +80,10 @@ import numpy as np
 
 from vifs_sym.averaging import AveragedModel
 from vifs_sym.body import BODY
+from vifs_sym.cache import compile_function, native_flags
 from vifs_sym.controls import ControlMap, control_bounds, control_layout
 from vifs_sym.generator import CommandedModel
-from vifs_sym.integrators import _bind_buffer, compile_function, compiler, explicit_rk_step
+from vifs_sym.integrators import _bind_buffer, explicit_rk_step
 
 from .design import PREVIOUS, DesignModel
 from .lqr import AXIS_SCALES, LQR, Controller, Weights, bryson_weights, state_scales
@@ -94,33 +93,15 @@ PREDICTIONS = ("wingbeat", "averaged")
 QP_SOLVERS = ("hpipm",)
 
 
-@functools.cache
-def _cpu_flags() -> tuple[str, ...]:
-    """-O1 for this machine's CPU type, named (gcc's -march=native resolved: the cache keys a
-    library by its command, so another CPU type gets its own), without contracting a * b + c
-    into fused multiply-adds: the numbers are those of the plain -O1 build, bit for bit (the
-    closed loop of the RTI amplifies a change in the last bit tenfold a wingbeat). The exact
-    map's Jacobians ran in 0.59 ms instead of 0.75 (-O3 as -O1; measured on the shared
-    machine, a rocketlake Xeon). Plain -O1 where the compiler cannot say (clang, no gcc)."""
-    try:
-        out = subprocess.run([compiler() or "cc", "-march=native", "-Q", "--help=target"],
-                             capture_output=True, text=True, timeout=60).stdout
-    except (OSError, subprocess.SubprocessError):
-        return ("-O1",)
-    arch = [line.split()[1] for line in out.splitlines()
-            if line.split()[:1] == ["-march="] and len(line.split()) == 2]
-    if not arch or not arch[0].replace("-", "").isalnum():
-        return ("-O1",)
-    return ("-O1", f"-march={arch[0]}", "-ffp-contract=off")
 
 
 class _Mapped:
     """A compiled Function of N columns of inputs called through a buffer bound once to NumPy
     arrays: inputs (N, n_i) C-order arrays (CasADi's column-major (n_i, N)), outputs likewise.
-    cpu: compiled for this machine's CPU type (_cpu_flags), else plain -O1."""
+    cpu: compiled for this machine's CPU type (vifs_sym.cache.native_flags), else plain -O1."""
 
     def __init__(self, fn: ca.Function, compiled: bool, cpu: bool = False):
-        flags = _cpu_flags() if cpu else ("-O1",)
+        flags = native_flags() if cpu else ("-O1",)
         self.fn = compile_function(fn, flags) if compiled else fn
         self.args = [np.zeros((fn.size2_in(i), fn.size1_in(i))) for i in range(fn.n_in())]
         self.res = [np.zeros((fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]

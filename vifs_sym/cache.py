@@ -34,6 +34,7 @@ a library and its digest alike) and root.
 from __future__ import annotations
 
 import atexit
+import functools
 import hashlib
 import os
 import shutil
@@ -303,6 +304,27 @@ def build(command: list[str], source: str, name: str, library: Path) -> None:
 
 def compiler() -> str | None:
     return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+
+
+@functools.cache
+def native_flags() -> tuple[str, ...]:
+    """-O1 for this machine's CPU type, named (gcc's -march=native resolved: the cache keys a
+    library by its command, so another CPU type gets its own), without contracting a * b + c
+    into fused multiply-adds: the numbers are those of the plain -O1 build, bit for bit (the
+    closed loop of ocp.nmpc's real-time iteration amplifies a change in the last bit tenfold a
+    wingbeat). Its exact map's Jacobians ran in 0.59 ms instead of 0.75 (-O3 as -O1; measured
+    on the shared machine, a rocketlake Xeon). Plain -O1 where the compiler cannot say (clang,
+    no gcc). Asked once per process."""
+    try:
+        out = subprocess.run([compiler() or "cc", "-march=native", "-Q", "--help=target"],
+                             capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.SubprocessError):
+        return ("-O1",)
+    arch = [line.split()[1] for line in out.splitlines()
+            if line.split()[:1] == ["-march="] and len(line.split()) == 2]
+    if not arch or not arch[0].replace("-", "").isalnum():
+        return ("-O1",)
+    return ("-O1", f"-march={arch[0]}", "-ffp-contract=off")
 
 
 def _interpreted(fn: ca.Function, why: str) -> ca.Function:

@@ -21,8 +21,10 @@ Ground: a height profile h(x, y) (a base level plus Gaussian bumps or ridges) an
 texture L(x, y) (a sum of gratings with a 1/f amplitude spectrum and random phases from a seed).
 `Ground.ray_hit` intersects a viewing ray with it.
 
-Wind: the steady wind of the preset (model parameters wind_x, wind_y, wind_z) plus optional gusts,
-a frozen field of sinusoidal modes travelling with the mean wind.
+Wind: the steady wind of the preset (model parameters wind_x, wind_y, wind_z) plus optional gusts:
+a frozen field of sinusoidal modes travelling with the mean wind, or a "1 - cosine" discrete gust
+whose numbers are parameters of the model (`Environment.param_names`), so that gusts of any
+speed, direction and timing share one compiled model (a Monte Carlo draws one per run).
 """
 
 from __future__ import annotations
@@ -206,7 +208,7 @@ class Gusts:
     longest_wavelength: float = 2.0
     seed: int = 2
 
-    def velocity(self, t, position, mean_wind):
+    def velocity(self, t, position, mean_wind, params=None):
         rng = np.random.default_rng(self.seed)
         lam = np.geomspace(self.shortest_wavelength, self.longest_wavelength, self.n_modes)
         u = ca.SX.zeros(3) if isinstance(position, ca.SX) else ca.DM.zeros(3)
@@ -229,12 +231,19 @@ class DiscreteGust:
     """A "1 - cosine" gust (the discrete gust of aircraft certification, e.g. EASA CS-25.341):
     the wind rises from zero to `speed` and falls back over `duration` seconds from `start`,
     along the inertial `direction`, the same everywhere (a gust much larger than the insect).
-    Smooth (C1) in time, so a fixed-step integrator meets no kink."""
+    Smooth (C1) in time, so a fixed-step integrator meets no kink.
+
+    Its numbers are model parameters (PARAMS, values from `param_values`), not constants of
+    the expressions: every DiscreteGust gives the same Function, compiled once, and a study
+    changes the gust through p."""
 
     speed: float = 0.3  # m/s, peak
     direction: tuple[float, float, float] = (0.0, 1.0, 0.0)
     start: float = 0.1  # s
     duration: float = 0.05  # s
+
+    PARAMS = ("gust_speed", "gust_direction_x", "gust_direction_y", "gust_direction_z",
+              "gust_start", "gust_duration")
 
     def __post_init__(self):
         d = np.asarray(self.direction, dtype=float)
@@ -246,13 +255,24 @@ class DiscreteGust:
             raise ValueError(f"gust speed = {self.speed}, start = {self.start}, duration = "
                              f"{self.duration}; expected finite numbers, duration > 0")
 
-    def velocity(self, t, position, mean_wind):
+    def param_values(self) -> list[float]:
+        """The values of PARAMS: the direction as a unit vector."""
         d = np.asarray(self.direction, dtype=float)
-        d = d / np.linalg.norm(d)
-        phase = (t - self.start) / self.duration
+        return [float(self.speed), *(d / np.linalg.norm(d)).tolist(), float(self.start),
+                float(self.duration)]
+
+    def velocity(self, t, position, mean_wind, params=None):
+        """params: the model's parameters by name (PARAMS among them); None: this gust's own
+        numbers as constants."""
+        if params is None:
+            params = dict(zip(self.PARAMS, self.param_values()))
+        speed, start, duration = (params[k] for k in ("gust_speed", "gust_start",
+                                                      "gust_duration"))
+        d = ca.vertcat(*(params[f"gust_direction_{c}"] for c in "xyz"))
+        phase = (t - start) / duration
         inside = ca.logic_and(phase > 0, phase < 1)
         shape = ca.if_else(inside, 0.5 * (1 - ca.cos(2 * ca.pi * phase)), 0)
-        return self.speed * shape * ca.DM(d)
+        return speed * shape * d
 
 
 @dataclass(frozen=True)
@@ -262,9 +282,16 @@ class Environment:
     ground: Ground = field(default_factory=Ground)
     gusts: Gusts | None = None
 
+    def param_names(self) -> list[str]:
+        """The model parameters this environment adds to the vehicle's (the gust's numbers)."""
+        return list(getattr(self.gusts, "PARAMS", ()))
+
+    def param_values(self) -> list[float]:
+        return self.gusts.param_values() if self.param_names() else []
+
     def wind(self, t, position, params):
         """Inertial wind velocity at (t, position): the preset's steady wind plus gusts."""
         steady = ca.vertcat(params["wind_x"], params["wind_y"], params["wind_z"])
         if self.gusts is None:
             return steady
-        return steady + self.gusts.velocity(t, position, steady)
+        return steady + self.gusts.velocity(t, position, steady, params)

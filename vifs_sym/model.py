@@ -111,9 +111,11 @@ class FlightModel:
         self.n_core = sum(len(n) for _, n in blocks)  # body (and wing) states
         blocks += [(s.name, s.state_names()) for s in self.sensors if s.state_names()]
         self.state = Layout(blocks)
-        self.param = Layout(PARAMS)
+        # the environment's own parameters (a discrete gust's numbers) after the vehicle's
+        extra = self.environment.param_names()
+        self.param = Layout(PARAMS + ([("environment_extra", extra)] if extra else []))
         self.output = Layout(OUTPUTS + [(s.name, s.output_names()) for s in self.sensors])
-        self.p0 = nominal_params(insect)
+        self.p0 = np.concatenate([nominal_params(insect), self.environment.param_values()])
         self.u0 = (np.array(nominal_parameters(insect)) if drive == "prescribed"
                    else np.zeros(4))
         self.x0 = np.concatenate([np.zeros(self.n_core)]

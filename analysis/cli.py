@@ -795,18 +795,22 @@ def cmd_fly(args) -> int:
         path_figure,
     )
 
-    ins = load_insect(args.species, args.set)
+    if args.replay is not None:
+        ins, sc = _replayed(args)
+    else:
+        ins = load_insect(args.species, args.set)
+        maneuver = _fly_maneuver(args)
+        # a maneuver starts from hover unless told otherwise; a regulation flight from a tilt
+        start = {} if maneuver is not None and args.start is None else _start(args.start)
+        sc = Scenario(controller=args.controller, design=args.design, feedback=args.feedback,
+                      duration=args.duration, start=start, seed=args.seed,
+                      gust=None if args.gust is None else _gust(args.gust),
+                      mismatch={} if args.mismatch is None else _mismatch(args.mismatch),
+                      noise_scale=args.noise, maneuver=maneuver,
+                      nmpc_prediction=args.prediction_model)
     out = _out_dir(args.out)
-    maneuver = _fly_maneuver(args)
-    _check_flight_size(ins, args.duration, Scenario.steps_per_beat)
-    # a maneuver starts from hover unless told otherwise; a regulation flight from a tilt
-    start = {} if maneuver is not None and args.start is None else _start(args.start)
-    sc = Scenario(controller=args.controller, design=args.design, feedback=args.feedback,
-                  duration=args.duration, start=start, seed=args.seed,
-                  gust=None if args.gust is None else _gust(args.gust),
-                  mismatch={} if args.mismatch is None else _mismatch(args.mismatch),
-                  noise_scale=args.noise, maneuver=maneuver,
-                  nmpc_prediction=args.prediction_model)
+    maneuver = sc.maneuver
+    _check_flight_size(ins, sc.duration, Scenario.steps_per_beat)
     try:
         sc.check()
     except ValueError as e:  # the combination of options (each alone is argparse's)
@@ -816,7 +820,8 @@ def cmd_fly(args) -> int:
     try:  # before the design's work
         vehicle_with_mismatch(ins, sc.mismatch)
     except ParameterError as e:
-        raise UsageError(f"--mismatch {_cut(args.mismatch)}: the simulated vehicle is not "
+        given = args.mismatch or sc.mismatch
+        raise UsageError(f"--mismatch {_cut(str(given))}: the simulated vehicle is not "
                          f"realisable: {e}") from e
     if not args.json:
         print(f"{PROG}: designing the {sc.controller.upper()} loop ({sc.design} model, "
@@ -864,6 +869,25 @@ def cmd_fly(args) -> int:
         print(f"{PROG}: error: {r.diverged}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
+
+
+# the options a replay file decides (vifs montecarlo's worst runs), with their defaults
+_REPLAYED = {"species": None, "set": [], "controller": "mpc", "maneuver": None,
+             "maneuver_size": None, "maneuver_beats": None, "plan": None, "design": "wingbeat",
+             "feedback": "onboard", "duration": 1.0, "start": None, "gust": None,
+             "mismatch": None, "noise": 1.0, "seed": 0}
+
+
+def _replayed(args):
+    """--replay FILE: the run's vehicle and Scenario; an option that the file decides, given
+    too, is refused (which of the two was meant is not ours to guess)."""
+    from .study_cli import load_replay
+
+    given = [k for k, v in _REPLAYED.items() if getattr(args, k) != v]
+    if given:
+        raise UsageError(f"--replay: --{given[0].replace('_', '-')} given too; expected "
+                         "--replay alone (the file holds the vehicle and the whole scenario)")
+    return load_replay(args.replay)
 
 
 def _fly_maneuver(args):
@@ -1306,9 +1330,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 1; 0 for none; at most 1000)")
     p.add_argument("--seed", type=_positive_int(0), default=0, metavar="N",
                    help="seed of the sensor noise drawn in the loop (default 0)")
+    p.add_argument("--replay", metavar="FILE", default=None,
+                   help="fly a run of vifs montecarlo again (a worst/*.json file): its "
+                        "vehicle, controller, start, gust, mismatch, noise and seed, exactly; "
+                        "the scenario options above are then not given")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plots and data here")
     p.set_defaults(func=cmd_fly)
 
+    from .study_cli import add_commands
+
+    add_commands(sub, common)
     return parser
 
 

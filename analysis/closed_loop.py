@@ -32,6 +32,8 @@ time factor.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import functools
 import math
 import time
@@ -52,7 +54,7 @@ from vifs_sym.body import BODY
 from vifs_sym.environment import DiscreteGust, Environment
 from vifs_sym.generator import TORQUE_COMMAND, CommandedModel
 from vifs_sym.integrators import SimulationError, Simulator
-from vifs_sym.model import nominal_params
+from vifs_sym.model import model_params, nominal_params
 from vifs_sym.sensors import make_sensors
 
 FEEDBACKS = ("onboard", "mocap", "truth")
@@ -223,6 +225,15 @@ class Scenario:
                 raise ValueError(f"mismatch: {name} = {value}; expected a relative change "
                                  "between -0.5 and 0.5")
 
+    def structure(self) -> Scenario:
+        """What the built loop depends on: this scenario without its start, seed, noise scale,
+        duration, gust numbers (a gust or none stays) and mass or inertia mismatch, which are
+        numbers a built loop takes (ClosedLoop.rerun)."""
+        return dataclasses.replace(
+            self, start={}, seed=0, noise_scale=1.0, duration=1.0,
+            gust=None if self.gust is None else DiscreteGust(),
+            mismatch={k: v for k, v in self.mismatch.items() if k not in ("mass", "inertia")})
+
     def to_dict(self) -> dict:
         return {"controller": self.controller, "design": self.design,
                 "feedback": self.feedback, "duration_s": self.duration,
@@ -378,6 +389,7 @@ class ClosedLoop:
                                     onboard=insect)
         self.simulator = Simulator(self.plant, scenario.steps_per_beat,
                                    compiled=scenario.compiled)
+        self.plant_p = self.plant.p0  # the simulated vehicle's numbers (rerun changes them)
         # the extended filter's model: the nominal vehicle in still air. The mass and inertia
         # are parameters of the plant's own Function; a thorax mismatch or a gust changes the
         # Function, so those need a model of their own (compiled once, then cached)
@@ -393,6 +405,24 @@ class ClosedLoop:
             else:
                 self.predictor = self.simulator
                 self.predictor_p = nominal_params(insect)
+
+    def rerun(self, scenario: Scenario) -> ClosedLoop:
+        """This loop in another scenario of the same structure (Scenario.structure: only the
+        start, seed, noise scale, duration, a gust's numbers and the mass and inertia mismatch
+        differ), sharing the design, controller, filter and compiled plant: nothing is built
+        again, only the simulated vehicle's parameters are recomputed. A study's runs of one
+        structure cost their flights alone this way (~0.25 s a 1 s LQR flight, against ~1 s
+        with the loop built again each time)."""
+        scenario.check()
+        if scenario.structure() != self.scenario.structure():
+            raise ValueError("rerun: the scenario differs from the loop's in more than the "
+                             "start, seed, noise scale, duration, gust numbers and mass or "
+                             "inertia mismatch; build a ClosedLoop for it")
+        out = copy.copy(self)
+        out.scenario = scenario
+        env = Environment(gusts=scenario.gust)
+        out.plant_p = model_params(vehicle_with_mismatch(self.insect, scenario.mismatch), env)
+        return out
 
     def readings(self, X, Y) -> np.ndarray:
         """The filter's noiseless readings of one wingbeat from its states X (S+1, nx) and
@@ -471,7 +501,7 @@ class ClosedLoop:
                 v = np.linalg.lstsq(d.mixer, z - d.z_orbit, rcond=None)[0]
             u = plant.command(z, z_prev, k * T)
             try:
-                x_next = sim.step(x, u, t0=k * T, check=True)
+                x_next = sim.step(x, u, p=self.plant_p, t0=k * T, check=True)
             except SimulationError as e:
                 diverged = str(e)
                 break

@@ -43,6 +43,7 @@ us) a few us per wingbeat; inside C the loop costs about what the plant's wingbe
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 
@@ -115,6 +116,12 @@ class CompiledLoop:
                          acc(*ins), beat.name_in(), beat.name_out())
         self.function = compile_function(fn) if compiled else fn
         self.compiled = compiled and self.function is not fn
+
+    def rerun(self, scenario) -> CompiledLoop:
+        """This compiled loop flying ClosedLoop.rerun(scenario): the same compiled Function."""
+        out = copy.copy(self)
+        out.loop = self.loop.rerun(scenario)
+        return out
 
     # ------------------------------------------------------------------------------------------
     # the Function of one closed-loop wingbeat
@@ -233,8 +240,8 @@ class CompiledLoop:
         loop = self.loop
         d, kf, lay = loop.design, loop.filter, self.constants
         lo, hi = control_bounds(d.insect)  # as DesignModel.feasible_command
-        f = loop.plant.p0[loop.plant.param.index("frequency")]
-        values = {"p": loop.plant.p0, "h": 1.0 / (f * loop.simulator.steps_per_beat),
+        f = loop.plant_p[loop.plant.param.index("frequency")]
+        values = {"p": loop.plant_p, "h": 1.0 / (f * loop.simulator.steps_per_beat),
                   "x_orbit": d.x_orbit, "z_orbit": d.z_orbit, "mixer": d.mixer,
                   "mixer_pinv": np.linalg.pinv(d.mixer), "lower": lo, "upper": hi,
                   "stroke_max": d.insect.limits.stroke_max,
@@ -320,7 +327,7 @@ class CompiledLoop:
         """(k, message) of the first of the wingbeats k0..k1-1 whose states in X leave the
         model's domain, with the message Simulator.step(check=True) gives there; or None."""
         plant, S = self.loop.plant, self.loop.simulator.steps_per_beat
-        f = plant.p0[plant.param.index("frequency")]
+        f = self.loop.plant_p[plant.param.index("frequency")]
         T, h = 1.0 / f, 1.0 / (f * S)
 
         def beats(a, b):  # wingbeats a..b-1 as the SimResult Simulator.step checks

@@ -76,6 +76,12 @@ def nominal_params(ins: Insect) -> np.ndarray:
     ])
 
 
+def model_params(ins: Insect, environment: Environment) -> np.ndarray:
+    """The parameter vector p of a FlightModel of this vehicle in this environment: the
+    vehicle's (nominal_params), then the environment's own (a discrete gust's numbers)."""
+    return np.concatenate([nominal_params(ins), environment.param_values()])
+
+
 class FlightModel:
     def __init__(self, insect: Insect, drive: str = "prescribed", aero_load: bool = True,
                  saturate: bool = True, environment: Environment | None = None,
@@ -115,7 +121,7 @@ class FlightModel:
         extra = self.environment.param_names()
         self.param = Layout(PARAMS + ([("environment_extra", extra)] if extra else []))
         self.output = Layout(OUTPUTS + [(s.name, s.output_names()) for s in self.sensors])
-        self.p0 = np.concatenate([nominal_params(insect), self.environment.param_values()])
+        self.p0 = model_params(insect, self.environment)
         self.u0 = (np.array(nominal_parameters(insect)) if drive == "prescribed"
                    else np.zeros(4))
         self.x0 = np.concatenate([np.zeros(self.n_core)]

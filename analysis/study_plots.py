@@ -1,0 +1,110 @@
+"""Figures of studies (vifs sweep, vifs montecarlo) from their table's rows (analysis.study)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .plots import _figure
+from .sweep import SUBSYSTEMS
+
+
+def _value(row, key):
+    v = row.get(key)
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+
+
+def sweep_figure(rows: list[dict], keys: list[str], output: str, grid: bool) -> Figure:
+    """One varied field: the output against it (one line per value of a second field, if any).
+    Two on a grid: a heat map of the output (failed points blank). A random sample of two or
+    more: the output's colour over the first two fields."""
+    ok = [r for r in rows if r["status"] == "ok"]
+    fig = _figure(4.5, 6.5)
+    ax = fig.subplots()
+    if len(keys) == 2 and grid:
+        xs = sorted({r[keys[0]] for r in rows})
+        ys = sorted({r[keys[1]] for r in rows})
+        Z = np.full((len(ys), len(xs)), math.nan)
+        for r in ok:
+            Z[ys.index(r[keys[1]]), xs.index(r[keys[0]])] = _value(r, output)
+        mesh = ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_invalid(Z), shading="flat",
+                             cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label=output)
+        ax.set_xlabel(keys[0])
+        ax.set_ylabel(keys[1])
+        failed = len(rows) - len(ok)
+        ax.set_title(f"{output}" + (f" ({failed} points failed: blank)" if failed else ""))
+    elif len(keys) >= 2:
+        sc = ax.scatter([_value(r, keys[0]) for r in ok], [_value(r, keys[1]) for r in ok],
+                        c=[_value(r, output) for r in ok], cmap="viridis", s=18)
+        fig.colorbar(sc, ax=ax, label=output)
+        ax.set_xlabel(keys[0])
+        ax.set_ylabel(keys[1])
+    else:
+        pts = sorted((_value(r, keys[0]), _value(r, output)) for r in ok)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-")
+        ax.set_xlabel(keys[0])
+        ax.set_ylabel(output)
+        ax.grid(True, alpha=0.3)
+    return fig
+
+
+def _edges(v: list[float]) -> np.ndarray:
+    """Cell edges around grid values (midpoints, the ends extended by half a step)."""
+    v = np.asarray(v, float)
+    if v.size == 1:
+        return np.array([v[0] - 0.5, v[0] + 0.5])
+    mid = (v[1:] + v[:-1]) / 2
+    return np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
+
+
+def eigenvalue_loci_figure(rows: list[dict], key: str) -> Figure:
+    """The averaged model's eigenvalues of each subsystem in the complex plane, coloured by
+    the varied field."""
+    ok = [r for r in rows if r["status"] == "ok"]
+    fig = _figure(4.5, 9.0)
+    axes = fig.subplots(1, len(SUBSYSTEMS))
+    vals = [_value(r, key) for r in ok]
+    for ax, (name, n) in zip(axes, SUBSYSTEMS.items()):
+        for i in range(1, n + 1):
+            sc = ax.scatter([_value(r, f"{name}_eig{i}_re") for r in ok],
+                            [_value(r, f"{name}_eig{i}_im") for r in ok], c=vals,
+                            cmap="viridis", s=14)
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_title(f"{name} (averaged model)")
+        ax.set_xlabel("Re lambda (1/s)")
+        ax.set_ylabel("Im lambda (rad/s)")
+        ax.grid(True, alpha=0.3)
+    if ok:
+        fig.colorbar(sc, ax=axes, label=key)
+    return fig
+
+
+def montecarlo_figure(rows: list[dict]) -> Figure:
+    """Per controller: histograms of the recovery time, the peak torque over the limit and
+    the position RMS error of the runs evaluated."""
+    controllers = sorted({r["controller"] for r in rows})
+    fig = _figure(3.8, 11.0)
+    axes = fig.subplots(1, 3)
+    panels = (("recovery_time_s", "recovery time (ms)", 1e3),
+              ("peak_torque_to_limit", "peak commanded torque / limit", 1.0),
+              ("position_rms_m", "position RMS error (mm)", 1e3))
+    for ax, (key, label, scale) in zip(axes, panels):
+        data = {c: [scale * _value(r, key) for r in rows
+                    if r["controller"] == c and r["status"] == "ok"] for c in controllers}
+        data = {c: [x for x in v if math.isfinite(x)] for c, v in data.items()}
+        allv = [x for v in data.values() for x in v]
+        if allv:
+            bins = np.linspace(min(allv), max(allv) + 1e-12, 25)
+            for c, v in data.items():
+                ax.hist(v, bins=bins, alpha=0.55, label=f"{c.upper()} ({len(v)})")
+        ax.set_xlabel(label)
+        ax.set_ylabel("runs")
+        ax.legend(fontsize=8)
+    fails = {c: sum(1 for r in rows if r["controller"] == c and r["status"] == "ok"
+                    and not r["success"]) for c in controllers}
+    fig.suptitle("Monte Carlo: " + ", ".join(f"{c.upper()} {n} not recovered"
+                                             for c, n in fails.items()), fontsize=10)
+    return fig

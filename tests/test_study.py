@@ -1,0 +1,219 @@
+"""Studies on Dask (analysis.study, sweep, montecarlo; vifs sweep, vifs montecarlo): the same rows
+on 1 and 2 workers, every row despite a worker killed mid-study, --resume after SIGINT computes
+only what is missing, and the statistics and replays they report."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.cli import main
+from analysis.montecarlo import make_montecarlo, wilson_interval
+from analysis.study import FIXED, read_table, run_study
+from analysis.sweep import make_sweep, parse_vary, points
+
+VARY = dict([parse_vary("wing.length_mm=8:11:6"), parse_vary("kinematics.frequency_hz=140,160")])
+
+
+def _outputs(rows):
+    """The rows without what depends on where and when they ran."""
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
+# --- the pieces ------------------------------------------------------------------------------
+
+
+def test_grid_and_sample_points():
+    pts = points(VARY, None, 0)
+    assert len(pts) == 12
+    assert pts[0] == {"wing.length_mm": 8.0, "kinematics.frequency_hz": 140.0}
+    assert pts[1] == {"wing.length_mm": 8.0, "kinematics.frequency_hz": 160.0}
+    assert pts[-1]["wing.length_mm"] == pytest.approx(11.0)
+    a, b = points(VARY, 50, 7), points(VARY, 50, 7)
+    assert a == b and a != points(VARY, 50, 8)
+    assert all(8 <= p["wing.length_mm"] <= 11 for p in a)
+    assert {p["kinematics.frequency_hz"] for p in a} == {140.0, 160.0}
+
+
+@pytest.mark.parametrize("text, message", [
+    ("wing.length_mm", "is not of the form"), ("wing.length_mm=3:2:4", "expected A < B"),
+    ("wing.length_mm=1:2:1", ">= 2 points"), ("wing.length_mm=1,x", "'x' is not a number"),
+    ("wing.length_mm=1,1", "listed twice")])
+def test_bad_vary_is_refused_with_what_was_expected(text, message):
+    with pytest.raises(ValueError, match=message):
+        parse_vary(text)
+
+
+def test_wilson_interval_matches_published_values():
+    """Newcombe (1998), Stat. Med. 17:857, Table I, method 3 (the score interval without
+    continuity correction): 81/263 -> 0.2553-0.3662, 15/148 -> 0.0624-0.1605, 0/20 ->
+    0-0.1611, 1/29 -> 0.0061-0.1718."""
+    for (k, n), (lo, hi) in {(81, 263): (0.2553, 0.3662), (15, 148): (0.0624, 0.1605),
+                             (0, 20): (0.0, 0.1611), (1, 29): (0.0061, 0.1718)}.items():
+        got = wilson_interval(k, n)
+        assert got == pytest.approx((lo, hi), abs=6e-5)
+
+
+def test_a_torn_last_line_is_dropped(tmp_path):
+    p = tmp_path / "results.csv"
+    p.write_text("task,a,status\n0,1.5,ok\n1,2.5,ok\n2,3.")
+    header, rows = read_table(p)
+    assert header == ["task", "a", "status"]
+    assert [r["task"] for r in rows] == [0, 1] and rows[1]["a"] == 2.5
+
+
+# --- on a cluster ----------------------------------------------------------------------------
+
+
+def test_one_and_two_workers_give_the_same_table_and_a_killed_worker_loses_no_row(tmp_path):
+    study = make_sweep("blowfly_mfi", [], VARY, "forces")
+    one = run_study(study, tmp_path / "one", workers=1)
+    assert one.workers == 1 and one.computed == 12
+
+    killed = []
+
+    def kill_one(client, done):
+        if done == 2 and not killed:  # mid-study: a worker process dies without warning
+            pids = client.run(os.getpid)
+            pid = sorted(pids.values())[0]
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+    two = run_study(study, tmp_path / "two", workers=2, on_row=kill_one)
+    assert killed and two.computed == 12
+    assert _outputs(one.rows) == _outputs(two.rows)
+    assert [r["task"] for r in two.rows] == list(range(12))
+    ok = [r for r in two.rows if r["status"] == "ok"]
+    assert len(ok) >= 10  # the 11 mm wing with Q = 3 is refused by the preset's checks
+    # the evaluations are the model's: longer wings at the same frequency lift more
+    f140 = [r["vertical_force_to_weight"] for r in ok if r["kinematics.frequency_hz"] == 140]
+    assert np.all(np.diff(f140) > 0)
+    failed = [r for r in two.rows if r["status"] == "failed"]
+    assert all(r["error"] for r in failed)
+    man = json.loads((tmp_path / "two" / "manifest.json").read_text())
+    assert man["status"] == "complete" and man["rows"] == 12
+    assert man["versions"]["dask"] and man["vary"]["wing.length_mm"]["n"] == 6
+    header, _ = read_table(tmp_path / "two" / "results.csv")
+    assert header == ["task", *VARY, *FIXED, *study.outputs]
+
+
+def test_resume_after_sigint_computes_only_the_missing_rows(tmp_path):
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "analysis.cli", "sweep", "--vary", "wing.length_mm=8:10:16",
+           "--vary", "kinematics.frequency_hz=150,160", "--eval", "forces", "--workers", "1",
+           "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    table = out / "results.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if table.is_file() and len(read_table(table)[1]) >= 3:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    kept = len(read_table(table)[1])
+    assert 3 <= kept < 32, err
+    assert "--resume" in err
+    assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+    assert not list(out.glob(".*.tmp"))
+
+    done = subprocess.run(cmd + ["--resume", "--json"], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    rec = json.loads(done.stdout)
+    assert rec["computed"] == 32 - kept
+    rows = read_table(table)[1]
+    assert [r["task"] for r in rows] == list(range(32))
+    assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
+
+
+def test_resume_of_another_study_is_refused(tmp_path, capsys):
+    out = str(tmp_path / "s")
+    assert main(["sweep", "--vary", "wing.length_mm=9,10", "--eval", "forces", "--workers",
+                 "1", "--out", out, "--json"]) == 0
+    capsys.readouterr()
+    assert main(["sweep", "--vary", "wing.length_mm=9,10.5", "--eval", "forces", "--out", out,
+                 "--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds another study" in err[0]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["sweep", "--vary", "wing.lenght_mm=9,10"], "did you mean wing.length_mm"),
+    (["sweep", "--vary", "wing.length_mm=9,1e4"], "out of range"),
+    (["sweep", "--vary", "body.inertia_mg_mm2=1,2"], "expected a field of one number"),
+    (["sweep", "--vary", "wing.length_mm=9,10", "--outputs", "lift"], "not an output"),
+    (["montecarlo", "--controller", "lqr,pid"], "expected lqr, mpc"),
+    (["montecarlo", "--mismatch-spread", "mass=0.7"], "below 0.5"),
+    (["fly", "--replay", "nowhere.json"], "is not a file"),
+])
+def test_bad_study_options_get_one_line(argv, message, capsys, tmp_path):
+    assert main(argv + ["--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+
+
+def test_montecarlo_rows_and_a_replay_fly_the_same_run(tmp_path, capsys):
+    """Two runs of each controller on the same draws; the worst run's replay file, flown by
+    vifs fly --replay, gives the table's peak torque and recovery time to the last bit."""
+    out = tmp_path / "mc"
+    assert main(["montecarlo", "--runs", "2", "--duration", "0.3", "--workers", "1",
+                 "--worst", "1", "--out", str(out), "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    s = rec["summary"]
+    assert set(s) == {"lqr", "mpc"} and all(v["runs"] == 2 for v in s.values())
+    _, rows = read_table(out / "results.csv")
+    assert len(rows) == 4
+    for run in (0, 1):  # paired: both controllers met the same disturbances
+        a, b = (r for r in rows if r["run"] == run)
+        assert all(a[k] == b[k] for k in a if k.startswith(("start_", "gust_", "mismatch_")))
+        assert abs(a["start_roll"]) <= 15 and abs(a["start_z"]) <= 5
+        assert 0 <= a["gust_speed_m_s"] <= 0.3 and abs(a["mismatch_inertia"]) <= 0.1
+    replay = Path(rec["worst"][0])
+    row = json.loads(replay.read_text())["row"]
+    assert main(["fly", "--replay", str(replay), "--json"]) == 0
+    flown = json.loads(capsys.readouterr().out)["summary"]
+    assert flown["peak_torque_commanded_Nm"] / flown["torque_limit_Nm"] == \
+        row["peak_torque_to_limit"]
+    assert flown["recovery_time_s"] == row["recovery_time_s"]
+    assert main(["fly", "--replay", str(replay), "--start", "roll=1"]) == 2
+    assert "given too" in capsys.readouterr().err
+
+
+def test_montecarlo_draws_are_the_study_seeds():
+    a = make_montecarlo("blowfly_mfi", [], 5, ["lqr"], seed=3)
+    b = make_montecarlo("blowfly_mfi", [], 5, ["lqr"], seed=3)
+    c = make_montecarlo("blowfly_mfi", [], 5, ["lqr"], seed=4)
+    assert a.tasks == b.tasks and a.tasks != c.tasks
+    assert len({t["seed"] for t in a.tasks}) == 5
+
+
+def test_a_rerun_loop_flies_as_a_loop_built_for_the_run(blowfly):
+    """The Monte Carlo's workers build a loop once per structure and rerun it with each run's
+    numbers (start, seed, gust, mass and inertia): every run's trajectory and torques are
+    those of a loop built for that run alone, to the last bit."""
+    from analysis.closed_loop import ClosedLoop
+    from analysis.compiled_loop import CompiledLoop
+    from analysis.montecarlo import _built, fly_run, scenario_of
+
+    study = make_montecarlo("blowfly_mfi", [], 2, ["lqr", "mpc"], duration=0.2,
+                            mismatch_spread={"mass": 0.05, "inertia": 0.1})
+    for task in study.tasks:
+        sc = scenario_of(task, study.setup)
+        assert sc.gust is not None and set(sc.mismatch) == {"mass", "inertia"}
+        reused = fly_run(task, study.setup)
+        built = _built("blowfly_mfi", [], sc.structure())
+        design = (built.loop if task["controller"] == "lqr" else built).design
+        fresh = ClosedLoop(blowfly, sc, design=design)
+        r = (CompiledLoop(fresh) if task["controller"] == "lqr" else fresh).fly()
+        np.testing.assert_array_equal(reused.log.x, r.log.x)
+        np.testing.assert_array_equal(reused.log.torque_commanded, r.log.torque_commanded)
+    a, b = (fly_run(t, study.setup).log.x for t in study.tasks[::2])
+    assert not np.array_equal(a, b)  # the runs' numbers did change the flights

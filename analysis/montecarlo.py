@@ -126,15 +126,18 @@ _BUILT: dict = {}  # (species, sets, repr of the structure) -> loop, per worker 
 
 def _built(species: str, sets: list, structure):
     """A loop (and the LQR's compiled loop) of this vehicle and scenario structure
-    (Scenario.structure), built once per worker process: the runs rerun it with their own
-    numbers (ClosedLoop.rerun), the controller and filter designed on the nominal vehicle."""
-    from .cli import load_insect
+    (Scenario.structure), built once per worker process (its design a memo of the cache:
+    made once, loaded by every later worker): the runs rerun it with their own numbers
+    (ClosedLoop.rerun)."""
+    import vifs_sym as vs
+
     from .closed_loop import ClosedLoop
     from .compiled_loop import CompiledLoop
 
     key = (species, json.dumps(sets), repr(structure))
     if key not in _BUILT:
-        ins = load_insect(species, [tuple(s) for s in sets])
+        ins = vs.Insect.load(species).replace_many([tuple(s) for s in sets],
+                                                   where=f"{species} with --set")
         loop = ClosedLoop(ins, structure)
         _BUILT[key] = CompiledLoop(loop) if structure.controller == "lqr" else loop
     return _BUILT[key]
@@ -226,11 +229,12 @@ def format_summary(summary: dict) -> str:
                      f"(95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"
                      + (f", {s['failed_evaluations']} evaluations failed"
                         if s["failed_evaluations"] else ""))
-        for key, label, scale, unit in (("recovery_time_s", "recovery time", 1e3, "ms"),
-                                        ("peak_torque_to_limit", "peak torque / limit", 1, ""),
-                                        ("position_rms_m", "position RMS", 1e3, "mm")):
+        for key, label, scale, fmt, unit in (
+                ("recovery_time_s", "recovery time", 1e3, "8.0f", "ms (of the recovered)"),
+                ("peak_torque_to_limit", "peak torque / limit", 1, "8.3f", ""),
+                ("position_rms_m", "position RMS", 1e3, "8.1f", "mm")):
             q = s[key]
             if q["n"]:
-                lines.append(f"      {label:20} median {q['median'] * scale:8.3g}  p90 "
-                             f"{q['p90'] * scale:8.3g}  max {q['max'] * scale:8.3g} {unit}")
+                lines.append(f"      {label:20} median {q['median'] * scale:{fmt}}  p90 "
+                             f"{q['p90'] * scale:{fmt}}  max {q['max'] * scale:{fmt}} {unit}")
     return "\n".join(lines)

@@ -2,11 +2,13 @@
 
 A Study is a list of tasks (each a JSON-able dict of inputs, numbered), a setup shared by all
 (the vehicle and what to evaluate) and an evaluation function named by its import path
-("module:function", called as fn(task, setup) -> dict of outputs). `run_study` sends the tasks to
-a Dask cluster, a LocalCluster of one single-threaded worker process per core by default, or an
-existing cluster by its scheduler's address, unchanged. Workers build and compile the models
-themselves from the setup: the compiled-code cache (vifs_sym.cache, VIFS_CACHE_DIR) is on disk,
-shared wherever the cluster shares a file system, and no CasADi Function crosses a process.
+("module:function", called as fn(task, setup) -> dict of outputs). `run_study` sends
+the tasks to a Dask cluster, a LocalCluster of one single-threaded worker process per core by
+default, or an existing cluster by its scheduler's address, unchanged. Workers build and
+compile the models themselves from the setup: the compiled-code cache (vifs_sym.cache,
+VIFS_CACHE_DIR) is on disk, shared wherever the cluster shares a file system, and so are its
+memos (a design, ~5 s to make, loads in ~0.05 s: vifs_sym.cache.memoized). No CasADi Function
+is shipped between processes.
 
 Persistence, in the study's directory:
 - results.csv, one table: a row per task as it arrives (appended, flushed and synced, so an
@@ -33,6 +35,7 @@ import hashlib
 import importlib
 import io
 import json
+import logging
 import math
 import os
 import platform
@@ -152,11 +155,15 @@ def _write_table(path: Path, columns: list[str], rows: list[dict]) -> None:
 # --- the worker's side -------------------------------------------------------------------------
 
 
+def _function(path: str):
+    module, _, name = path.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
 def run_task(evaluate: str, setup: dict, task: dict) -> dict:
     """One task on a worker: its row (inputs, status, error, wall time, outputs). An exception
     of the evaluation is the row's error, not the study's."""
-    module, _, name = evaluate.partition(":")
-    fn = getattr(importlib.import_module(module), name)
+    fn = _function(evaluate)
     t0 = time.perf_counter()
     try:
         out = fn(task, setup)
@@ -232,12 +239,11 @@ def run_study(study: Study, directory, workers: int | None = None,
     try:
         if todo:
             if scheduler is None:
-                n = workers or default_workers()
-                cluster = LocalCluster(n_workers=min(n, len(todo)), threads_per_worker=1,
-                                       processes=True, dashboard_address=None)
-                client = Client(cluster)
-            else:
-                client = Client(scheduler)
+                n = min(workers or default_workers(), len(todo))
+                # quiet: a restarted worker is the runner's business, not the user's
+                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=logging.ERROR)
+            client = Client(cluster if scheduler is None else scheduler)
             futures = [client.submit(run_task, study.evaluate, study.setup, t, pure=False,
                                      key=f"{study.kind}-{study.identity()}-{t['task']}")
                        for t in todo]

@@ -100,6 +100,8 @@ def montecarlo_figure(rows: list[dict]) -> Figure:
             bins = np.linspace(min(allv), max(allv) + 1e-12, 25)
             for c, v in data.items():
                 ax.hist(v, bins=bins, alpha=0.55, label=f"{c.upper()} ({len(v)})")
+        if key == "peak_torque_to_limit":
+            ax.axvline(1.0, color="k", lw=0.8)  # the limit
         ax.set_xlabel(label)
         ax.set_ylabel("runs")
         ax.legend(fontsize=8)

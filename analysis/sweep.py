@@ -138,12 +138,13 @@ def make_sweep(species: str, sets: list, vary: dict[str, dict], evaluation: str,
 
 def vehicle(setup: dict, task: dict):
     """The task's vehicle: the setup's preset and --set values, then the task's fields (a
-    ParameterError or UsageError names a value the preset refuses)."""
-    from .cli import load_insect
+    ParameterError names a value the preset refuses)."""
+    import vifs_sym as vs
 
-    fields = {k: v for k, v in task.items() if "." in k}
-    sets = [tuple(s) for s in setup["sets"]] + list(fields.items())
-    return load_insect(setup["species"], sets)
+    ins = vs.Insect.load(setup["species"])
+    fields = [(k, v) for k, v in task.items() if "." in k]
+    return ins.replace_many([tuple(s) for s in setup["sets"]] + fields,
+                            where=f"{ins.name} with --set and --vary")
 
 
 def evaluate(task: dict, setup: dict) -> dict:

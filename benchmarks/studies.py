@@ -1,7 +1,7 @@
 """Benchmark: closed-loop Monte Carlo throughput, serial against Dask on 1 and 2 workers.
 
     python benchmarks/studies.py [--runs 64] [--controller lqr] [--duration 1.0]
-                                 [--workers 1,2] [--json]
+                                 [--workers 1,2] [--no-serial] [--json]
 
 In one process, the same study (analysis.montecarlo: --runs flights of vifs fly's hover
 recovery with random starts, gusts, inertia mismatch and noise, the blowfly, onboard sensors):
@@ -16,6 +16,7 @@ recovery with random starts, gusts, inertia mismatch and noise, the blowfly, onb
                     processes, from the cluster's start to the last row written (each worker
                     designs and builds its loop once: that is in the time)
 
+--no-serial skips both serial loops (for a large study: ratios against 1 worker only).
 Printed: the wall time, runs per second and per second per core (per worker), the speed-up
 against the serial rebuilt loop and against 1 worker, and whether every study's rows are the
 same (they must be: each run's draws come from its own seed). Issue 13's aim: 2 workers at
@@ -45,6 +46,7 @@ def main(argv=None) -> int:
     ap.add_argument("--controller", default="lqr", choices=["lqr", "mpc"])
     ap.add_argument("--duration", type=float, default=1.0)
     ap.add_argument("--workers", default="1,2")
+    ap.add_argument("--no-serial", action="store_true")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
 
@@ -61,26 +63,26 @@ def main(argv=None) -> int:
         f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
     results = {}
 
-    # the design once (what the warm cache and a worker's first run pay once)
-    base = ClosedLoop(ins, scenario_of(study.tasks[0], study.setup))
-    design = base.design
-
-    def rebuilt(task):
-        loop = ClosedLoop(ins, scenario_of(task, study.setup), design=design)
-        return (CompiledLoop(loop) if a.controller == "lqr" else loop).fly()
-
-    t0 = time.perf_counter()
-    for i, task in enumerate(study.tasks):
-        rebuilt(task)
-        say(f"\r  serial, rebuilt: {i + 1}/{a.runs}", end="" if not a.json else "\n")
-    results["serial_rebuilt"] = {"wall_s": time.perf_counter() - t0, "workers": 1}
-    say()
-    t0 = time.perf_counter()
     serial_rows = []
-    for task in study.tasks:
-        serial_rows.append({**task, **evaluate(task, study.setup)})
-    results["serial_rerun"] = {"wall_s": time.perf_counter() - t0, "workers": 1}
-    say(f"  serial, rerun: {results['serial_rerun']['wall_s']:.1f} s")
+    if not a.no_serial:
+        # the design once (what the warm cache and a worker's first run pay once)
+        base = ClosedLoop(ins, scenario_of(study.tasks[0], study.setup))
+        design = base.design
+
+        def rebuilt(task):
+            loop = ClosedLoop(ins, scenario_of(task, study.setup), design=design)
+            return (CompiledLoop(loop) if a.controller == "lqr" else loop).fly()
+
+        t0 = time.perf_counter()
+        for task in study.tasks:
+            rebuilt(task)
+        results["serial_rebuilt"] = {"wall_s": time.perf_counter() - t0, "workers": 1}
+        say(f"  serial, rebuilt: {results['serial_rebuilt']['wall_s']:.1f} s")
+        t0 = time.perf_counter()
+        for task in study.tasks:
+            serial_rows.append({**task, **evaluate(task, study.setup)})
+        results["serial_rerun"] = {"wall_s": time.perf_counter() - t0, "workers": 1}
+        say(f"  serial, rerun: {results['serial_rerun']['wall_s']:.1f} s")
 
     tables = {}
     for n in (int(w) for w in a.workers.split(",")):
@@ -92,15 +94,15 @@ def main(argv=None) -> int:
         results[f"dask_{n}"] = {"wall_s": wall, "workers": n, "failed": r.failed}
         say(f"  dask, {n} worker(s): {wall:.1f} s")
     same = len({json.dumps(_rows(t), sort_keys=True) for t in tables.values()}) == 1
-    if tables:  # and the serial loop's outputs, through the table's text
+    if tables and serial_rows:  # and the serial loop's outputs, through the table's text
         t = next(iter(tables.values()))
         same = same and all(r[o] == s[o] for r, s in zip(t, serial_rows) for o in study.outputs)
-    ref = results["serial_rebuilt"]["wall_s"]
+    ref = results.get("serial_rebuilt", {}).get("wall_s")
     one = results.get("dask_1", {}).get("wall_s")
     for k, v in results.items():
         v["runs_per_s"] = a.runs / v["wall_s"]
         v["runs_per_s_per_core"] = v["runs_per_s"] / v["workers"]
-        v["speedup_vs_serial_rebuilt"] = ref / v["wall_s"]
+        v["speedup_vs_serial_rebuilt"] = ref / v["wall_s"] if ref else None
         if one:
             v["speedup_vs_1_worker"] = one / v["wall_s"]
     out = {"runs": a.runs, "controller": a.controller, "duration_s": a.duration,
@@ -111,7 +113,7 @@ def main(argv=None) -> int:
     print(f"\n{'':22}{'wall s':>9}{'runs/s':>9}{'/core':>9}{'vs serial':>11}{'vs 1 w.':>9}")
     for k, v in results.items():
         print(f"{k:22}{v['wall_s']:9.2f}{v['runs_per_s']:9.2f}{v['runs_per_s_per_core']:9.2f}"
-              f"{v['speedup_vs_serial_rebuilt']:10.2f}x"
+              + (f"{v['speedup_vs_serial_rebuilt']:10.2f}x" if ref else f"{'-':>11}")
               + (f"{v['speedup_vs_1_worker']:8.2f}x" if one else ""))
     print(f"rows identical serially and on every worker count: {same}")
     return 0

@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -39,6 +40,7 @@ import scipy.linalg
 
 import vifs_sym as vs
 from vifs_sym.body import BODY
+from vifs_sym.cache import memoized
 from vifs_sym.controls import CONTROL_AXES, control_bounds, control_layout, mixer
 from vifs_sym.generator import CommandedModel
 from vifs_sym.integrators import Simulator, one_beat_map
@@ -185,9 +187,23 @@ def design_model(insect: vs.Insect, sensors=(), kind: str = "wingbeat",
                  steps_per_beat: int = 40, height: float = 0.1, torque_phases: int = 32,
                  environment=None, settle_beats: int = 60) -> DesignModel:
     """The linear model of the hovering plant at the wingbeat rate (module docstring).
-    height: of the hover above the ground (m), which the optic flow sensor sees."""
+    height: of the hover above the ground (m), which the optic flow sensor sees.
+
+    The exact design (~5 s: trim, two periodic orbits, the one-wingbeat map's Jacobians through
+    the sensors) is a memo of the compiled-code cache (vifs_sym.cache.memoized, keyed by these
+    arguments and the sources of vifs_sym and ocp): made once per vehicle and sensor set, then
+    loaded in ~0.05 s by every later process (`vifs fly`, a study's workers)."""
     if kind not in DESIGNS:
         raise ValueError(f"design = {kind!r}; expected one of {DESIGNS}")
+    args = (insect, tuple(sensors), steps_per_beat, height, torque_phases, environment,
+            settle_beats)
+    exact = memoized("design", args, lambda: _exact_design(*args),
+                     sources=(Path(__file__).parent, Path(vs.__file__).parent))
+    return exact if kind == "wingbeat" else averaged_design(exact)
+
+
+def _exact_design(insect, sensors, steps_per_beat, height, torque_phases, environment,
+                  settle_beats) -> DesignModel:
     trim = hover_trim(insect)
     # the shapes of the commands are those of the full model's own hover kinematics
     base = periodic_orbit(insect, trim, steps_per_beat=steps_per_beat)
@@ -227,12 +243,11 @@ def design_model(insect: vs.Insect, sensors=(), kind: str = "wingbeat",
     states = plant.state.names + PREVIOUS
 
     torque = _torque_model(plant, z_orbit, M, torque_phases)
-    exact = DesignModel(
+    return DesignModel(
         insect=insect, kind="wingbeat", model=plant, x_orbit=x_orbit, z_orbit=z_orbit,
         steps_per_beat=steps_per_beat, states=states, Phi=Phi, Gamma=Gamma, measured=measured,
         y0=y0.ravel(), C=C, D=D, torque=torque, mixer=M, trim=trim, orbit=orbit,
         sensor_settling=settling, orbit_beat=orbit_beat)
-    return exact if kind == "wingbeat" else averaged_design(exact)
 
 
 def averaged_design(exact: DesignModel) -> DesignModel:

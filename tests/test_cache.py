@@ -407,3 +407,69 @@ def test_sigterm_while_writing_outputs_leaves_no_temporary_files(tmp_path):
     assert proc.stderr.strip().splitlines()[-1] == "vifs: terminated (SIGTERM)"
     assert list(out.iterdir()) == []
     assert not [p for p in (tmp_path / "cache").iterdir() if p.name.endswith(".tmp")]
+
+
+# --- memos ------------------------------------------------------------------------------------
+
+
+def _memo(private, parts, sources=(), calls=None):
+    calls = [] if calls is None else calls
+
+    def make():
+        calls.append(1)
+        return {"value": np.arange(4.0) * len(calls), "parts": parts}
+
+    return cache.memoized("vifs_test_memo", parts, make, sources=sources), calls
+
+
+def test_a_memo_is_made_once_and_kept_private(private, tmp_path):
+    calls = []
+    a, _ = _memo(private, ("x", 1), calls=calls)
+    b, _ = _memo(private, ("x", 1), calls=calls)
+    assert len(calls) == 1 and np.array_equal(a["value"], b["value"])
+    (memo,) = (tmp_path / "cache").glob("vifs_test_memo-*.pkl")
+    assert stat.S_IMODE(memo.stat().st_mode) == 0o600
+    assert cache._recorded_digest(memo) is not None
+    c, _ = _memo(private, ("x", 2), calls=calls)  # other inputs: another memo
+    assert len(calls) == 2 and c["parts"] == ("x", 2)
+
+
+def test_a_memo_of_other_code_is_not_taken(private, tmp_path):
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "m.py").write_text("A = 1\n")
+    calls = []
+    _memo(private, "p", sources=(src,), calls=calls)
+    cache._source_digest.cache_clear()
+    (src / "m.py").write_text("A = 2\n")
+    _memo(private, "p", sources=(src,), calls=calls)
+    cache._source_digest.cache_clear()
+    assert len(calls) == 2
+
+
+def test_an_altered_memo_is_not_loaded_but_made_again(private, tmp_path):
+    """A pickle runs code as it loads: one whose bytes are not those recorded is never
+    unpickled (a planted one that would write a marker file does not run)."""
+    calls = []
+    _memo(private, "q", calls=calls)
+    (memo,) = (tmp_path / "cache").glob("vifs_test_memo-*.pkl")
+    marker = tmp_path / "ran"
+
+    class Planted:
+        def __reduce__(self):
+            return (Path.touch, (marker,))
+
+    import pickle
+
+    memo.write_bytes(pickle.dumps(Planted()))
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        out, _ = _memo(private, "q", calls=calls)
+    assert not marker.exists() and len(calls) == 2 and out["parts"] == "q"
+    assert any("not loading the cached memo" in str(x.message) for x in w)
+
+
+def test_an_unpicklable_result_is_returned_not_kept(private, tmp_path):
+    out = cache.memoized("vifs_test_memo", "r", lambda: (lambda: 3))
+    assert out() == 3
+    assert not list((tmp_path / "cache").glob("vifs_test_memo-*"))

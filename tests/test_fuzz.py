@@ -293,10 +293,17 @@ NUMBER_OPTIONS = [
     ("terrain", "--speed"), ("terrain", "--height"), ("wingbeat", "--intervals"),
     ("maneuver", "--size"), ("maneuver", "--beats"), ("fly", "--duration"), ("fly", "--noise"),
     ("fly", "--seed"), ("fly", "--start"), ("fly", "--gust"), ("fly", "--mismatch"),
+    ("sweep", "--vary"), ("sweep", "--sample"), ("sweep", "--seed"), ("sweep", "--workers"),
+    ("montecarlo", "--runs"), ("montecarlo", "--duration"), ("montecarlo", "--gust-spread"),
+    ("montecarlo", "--noise"), ("montecarlo", "--seed"), ("montecarlo", "--worst"),
+    ("montecarlo", "--start-spread"), ("montecarlo", "--mismatch-spread"),
 ]
 _KEYED = {"--start": ["roll", "pitch", "x", "vz", "wx", "nope"],
           "--gust": ["speed", "start", "duration", "direction"],
-          "--mismatch": ["mass", "inertia", "quality_factor", "resonance", "nope"]}
+          "--mismatch": ["mass", "inertia", "quality_factor", "resonance", "nope"],
+          "--vary": ["wing.length_mm", "kinematics.frequency_hz", "body.inertia_mg_mm2", "no.pe"],
+          "--start-spread": ["roll", "x", "vz", "nope"],
+          "--mismatch-spread": ["mass", "inertia", "quality_factor"]}
 
 numbers = st.one_of(
     st.integers().map(str),
@@ -322,6 +329,8 @@ def option_values(draw):
         if command == "maneuver" else []
     if command == "simulate" and option == "--noise-seed":
         extra = ["--sensors", "ocelli"]
+    if command == "sweep" and option != "--vary":
+        extra = ["--vary", "wing.length_mm=9,10"]
     return [command, *extra, f"{option}={value}"]
 
 
@@ -331,8 +340,19 @@ def test_any_number_option_is_taken_or_one_clean_refusal(argv):
     targets = {f"cmd_{c}": _checks_of(c) for c in
                ("forces", "simulate", "trim", "stability", "terrain", "wingbeat", "maneuver",
                 "fly")}
+    targets.update({"cmd_sweep": _study_checks(cli.sweep_arguments),
+                    "cmd_montecarlo": _study_checks(cli.montecarlo_arguments)})
     with mock.patch.multiple(cli, **targets):
         _assert_result_or_refusal(argv, *_vifs(argv))
+
+
+def _study_checks(arguments):
+    """A study command that checks its options as the real one does, and runs nothing."""
+    def run(args):
+        arguments(args)
+        print("ok")
+        return 0
+    return run
 
 
 def test_the_fuzzed_checks_are_the_commands_own():
@@ -343,7 +363,9 @@ def test_the_fuzzed_checks_are_the_commands_own():
     simulate, fly = inspect.getsource(cli.cmd_simulate), inspect.getsource(cli.cmd_fly)
     assert "_maneuver_size(args.kind, args.size)" in inspect.getsource(cli.cmd_maneuver)
     assert "_check_run_size(model, args.beats, args.steps_per_beat)" in simulate
-    assert "_check_flight_size(ins, args.duration" in fly
+    assert "_check_flight_size(ins, sc.duration" in fly
     for name in ("_start(args.start)", "_gust(args.gust)", "_mismatch(args.mismatch)"):
         assert name in fly
+    assert "sweep_arguments(args)" in inspect.getsource(cli.cmd_sweep)
+    assert "montecarlo_arguments(args)" in inspect.getsource(cli.cmd_montecarlo)
 

@@ -103,6 +103,21 @@ def test_one_and_two_workers_give_the_same_table_and_a_killed_worker_loses_no_ro
     assert header == ["task", *VARY, *FIXED, *study.outputs]
 
 
+def test_an_existing_cluster_runs_the_study_unchanged(tmp_path):
+    """--scheduler ADDRESS: the same rows on a cluster the study did not start (it is left
+    running)."""
+    from dask.distributed import LocalCluster
+
+    study = make_sweep("blowfly_mfi", [], dict([parse_vary("wing.length_mm=9,10")]), "forces")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        r = run_study(study, tmp_path / "s", scheduler=cluster.scheduler_address)
+        assert r.computed == 2 and r.workers == 1
+        assert len(cluster.workers) == 1
+    local = run_study(study, tmp_path / "l", workers=1)
+    assert _outputs(r.rows) == _outputs(local.rows)
+
+
 def test_resume_after_sigint_computes_only_the_missing_rows(tmp_path):
     out = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "analysis.cli", "sweep", "--vary", "wing.length_mm=8:10:16",

@@ -200,10 +200,10 @@ def _recorded_digest(library: Path) -> str | None:
     return text[0].lower()
 
 
-def verified(library: Path) -> bool:
-    """Whether `library` is the file compiled by this user: its sha256 matches the one recorded
-    beside it. Reads the file; never loads it. A library that is there but fails gives one
-    warning (it is rebuilt); a missing one is just missing."""
+def verified(library: Path, what: str = "library") -> bool:
+    """Whether `library` is the file compiled (or written: a memo) by this user: its sha256
+    matches the one recorded beside it. Reads the file; never loads it. A file that is there
+    but fails gives one warning (it is rebuilt); a missing one is just missing."""
     if not os.path.lexists(library):
         return False
     recorded = _recorded_digest(library)
@@ -216,7 +216,7 @@ def verified(library: Path) -> bool:
         why = "it is not a private regular file of this user"
     else:
         why = "it does not match the digest recorded when it was compiled (truncated or altered)"
-    _warn_once(f"vifs_sym: not loading the cached library {library}: {why}; rebuilding it")
+    _warn_once(f"vifs_sym: not loading the cached {what} {library}: {why}; rebuilding it")
     return False
 
 
@@ -279,23 +279,90 @@ def build(command: list[str], source: str, name: str, library: Path) -> None:
         _run_compiler([*command, f"{name}.c", "-o", f"{name}.so", "-lm"], cwd=tmp)
         so = tmp / f"{name}.so"
         os.chmod(so, 0o700)  # the compiler's mode follows the umask (0777 under umask 000)
-        digest = _private_file_digest(so)
-        if digest is None:
-            raise OSError(f"the compiler's output {so} is not a private regular file")
-        record = tmp / "digest"
-        fd = os.open(record, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-        with os.fdopen(fd, "w") as f:
-            os.fchmod(f.fileno(), 0o600)
-            f.write(f"{digest}  {library.name}\n")
-            f.flush()
-            os.fsync(f.fileno())
-        with open(so, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(record, _sidecar(library))
-        os.replace(so, library)
+        _record_and_place(so, library, tmp)
     finally:
         if tmp is not None:
             _remove_tree(tmp)
+
+
+def _record_and_place(made: Path, target: Path, tmp: Path) -> None:
+    """Record the digest of `made` (a private file in the private directory `tmp`) beside
+    `target`, then rename `made` onto it: the digest first, so a file is never in place
+    without its record."""
+    digest = _private_file_digest(made)
+    if digest is None:
+        raise OSError(f"{made} is not a private regular file")
+    record = tmp / "digest"
+    fd = os.open(record, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        os.fchmod(f.fileno(), 0o600)
+        f.write(f"{digest}  {target.name}\n")
+        f.flush()
+        os.fsync(f.fileno())
+    with open(made, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(record, _sidecar(target))
+    os.replace(made, target)
+
+
+# ----------------------------------------------------------------------------------------------
+# Memos: results too costly to recompute in every process, kept as pickles
+
+
+@functools.cache
+def _source_digest(directories: tuple[str, ...]) -> str:
+    """sha256 over the Python sources under the directories (names and bytes): a memo made by
+    other code is never taken for this code's."""
+    h = hashlib.sha256()
+    for d in directories:
+        for f in sorted(Path(d).rglob("*.py")):
+            h.update(str(f.relative_to(d)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def memoized(name: str, parts, make, sources=()):
+    """make()'s result, made once per key and kept in the cache directory as a pickle. The key
+    is the sha256 of `parts` pickled (the inputs: anything picklable), the Python sources under
+    the `sources` directories (the code that computes it) and the versions of CasADi and NumPy.
+    A pickle runs code as it loads, as a library does, so a memo is written and checked as the
+    libraries are (module docstring): private, its digest beside it, loaded only if it is the
+    file this user wrote; anything else (no private directory, a file that fails the check or
+    does not unpickle, a result that does not pickle) recomputes, never fails."""
+    import pickle
+
+    import numpy as np
+
+    try:
+        key = hashlib.sha256(pickle.dumps(parts) + _source_digest(tuple(map(str, sources))
+                                                                  ).encode()
+                             + f"{ca.__version__} {np.__version__} {_FORMAT}".encode()
+                             ).hexdigest()[:24]
+        path = cache_dir() / f"{name}-{key}.pkl"
+    except (OSError, pickle.PicklingError, TypeError, AttributeError):
+        return make()
+    if verified(path, what="memo"):
+        data = _read_private(path)
+        try:
+            return pickle.loads(data)
+        except Exception:  # noqa: BLE001 - an unreadable memo is only a slower start
+            pass
+    out = make()
+    tmp = None
+    try:
+        data = pickle.dumps(out)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", suffix=".tmp", dir=path.parent))
+        made = tmp / "memo"
+        fd = os.open(made, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        _record_and_place(made, path, tmp)
+    except (OSError, pickle.PicklingError, TypeError, AttributeError):
+        pass  # a memo that cannot be kept is made again next time
+    finally:
+        if tmp is not None:
+            _remove_tree(tmp)
+    return out
 
 
 # ----------------------------------------------------------------------------------------------

@@ -355,14 +355,25 @@ class Insect:
     def replace(self, dotted: str, value) -> Insect:
         """A copy with one TOML key changed, e.g. replace('wing.length_mm', 12.0). value may be
         any real number (NumPy's included), a list, tuple or array of 3 for a vector."""
-        section, _, key = str(dotted).partition(".")
-        if (section, key) not in _BY_KEY:
-            keys = ", ".join(f"{f.section}.{f.key}" for f in _SCHEMA)
-            raise ParameterError(f"unknown parameter {_shown(dotted)}; expected one of {keys}",
-                                 field=str(dotted))
-        data = {s: dict(t) for s, t in self.raw.items()}
-        data.setdefault(section, {})[key] = _plain(value)
-        return Insect.from_dict(data, source=self.source, where=f"{self.name} with {dotted}")
+        return self.replace_many([(dotted, value)], where=f"{self.name} with {dotted}")
+
+    def replace_many(self, changes, where: str | None = None) -> Insect:
+        """A copy with several TOML keys changed at once, [(dotted, value), ...], validated
+        together (so that related keys, such as a stroke amplitude and the stroke limit, can
+        change together); `where` names the change in an error. No changes: self."""
+        changes = list(changes)
+        if not changes:
+            return self
+        data = {s: dict(t) if isinstance(t, dict) else t for s, t in self.raw.items()}
+        for dotted, value in changes:
+            section, _, key = str(dotted).partition(".")
+            if (section, key) not in _BY_KEY:
+                keys = ", ".join(f"{f.section}.{f.key}" for f in _SCHEMA)
+                raise ParameterError(f"unknown parameter {_shown(dotted)}; expected one of "
+                                     f"{keys}", field=str(dotted))
+            data.setdefault(section, {})[key] = _plain(value)
+        return Insect.from_dict(data, source=self.source,
+                                where=where or f"{self.name} with changes")
 
     def to_dict(self) -> dict:
         """The vehicle in the preset's own units (what a TOML file would hold)."""

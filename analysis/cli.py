@@ -1187,7 +1187,7 @@ def cmd_sweep(args) -> int:
     keys = list(vary)
     written.append(save_figure(r.directory / "sweep.png",
                                sweep_figure(r.rows, keys, plot, args.sample is None), dpi=120))
-    if args.evaluation == "stability":
+    if "longitudinal_eig1_re" in study.outputs:  # stability, with the eigenvalues kept
         written.append(save_figure(r.directory / "eigenvalues.png",
                                    eigenvalue_loci_figure(r.rows, keys[0]), dpi=120))
     record = {"study": "sweep", "tasks": len(study.tasks), "computed": r.computed,

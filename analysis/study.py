@@ -48,6 +48,7 @@ from pathlib import Path
 from .io import atomic_open, write_json
 
 TABLE, MANIFEST = "results.csv", "manifest.json"
+CONNECT_TIMEOUT_S = 10.0  # to an existing scheduler (--scheduler)
 FIXED = ("status", "error", "wall_s")  # the columns between a study's inputs and outputs
 
 
@@ -220,7 +221,9 @@ def run_study(study: Study, directory, workers: int | None = None,
     address of an existing cluster instead (its workers must import vifs_sym). progress:
     callback(done, total, note); on_row(client, done): called after each row (tests use it to
     kill a worker mid-study). A KeyboardInterrupt stops the study with the finished rows kept
-    and the manifest saying "interrupted", then propagates."""
+    and the manifest saying "interrupted", then propagates; any other error leaves it saying
+"failed". A task whose evaluation raises, or that kills every worker it runs on (Dask's
+KilledWorker), is a failed row with the reason."""
     from dask.distributed import Client, LocalCluster, as_completed
 
     directory = Path(directory)
@@ -235,7 +238,7 @@ def run_study(study: Study, directory, workers: int | None = None,
     write_json(directory / MANIFEST, _manifest(study, "running", len(rows)))
     t0, computed, failed_now = time.perf_counter(), 0, 0
     cluster = client = None
-    status = "interrupted"
+    status, n_workers = "failed", 0
     try:
         if todo:
             if scheduler is None:
@@ -243,14 +246,26 @@ def run_study(study: Study, directory, workers: int | None = None,
                 # quiet: a restarted worker is the runner's business, not the user's
                 cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                        dashboard_address=None, silence_logs=logging.ERROR)
-            client = Client(cluster if scheduler is None else scheduler)
-            futures = [client.submit(run_task, study.evaluate, study.setup, t, pure=False,
-                                     key=f"{study.kind}-{study.identity()}-{t['task']}")
-                       for t in todo]
+                client = Client(cluster)
+            else:
+                try:
+                    client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+                except (OSError, TimeoutError, ValueError) as e:
+                    raise StudyError(f"--scheduler {scheduler}: no Dask scheduler answered "
+                                     f"there ({' '.join(str(e).split())[:200]}); expected the "
+                                     "address of a running one, e.g. tcp://host:8786") from None
+            futures = {client.submit(run_task, study.evaluate, study.setup, t, pure=False,
+                                     key=f"{study.kind}-{study.identity()}-{t['task']}"): t
+                       for t in todo}
             with open(tpath, "a", newline="") as f:
                 writer = csv.writer(f, lineterminator="\n")
                 for fut in as_completed(futures):
-                    row = fut.result()
+                    try:
+                        row = fut.result()
+                    except Exception as e:  # noqa: BLE001 - e.g. KilledWorker: the task
+                        # killed every worker that ran it (a crash, the memory): its row says so
+                        row = {**futures[fut], "status": "failed", "wall_s": None,
+                               "error": f"{type(e).__name__}: {' '.join(str(e).split())}"[:500]}
                     writer.writerow([_cell(row.get(c)) for c in study.columns])
                     f.flush()
                     os.fsync(f.fileno())
@@ -263,9 +278,15 @@ def run_study(study: Study, directory, workers: int | None = None,
                     if on_row is not None:
                         on_row(client, computed)
         status = "complete"
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
     finally:
-        n_workers = len(client.scheduler_info()["workers"]) if client is not None else 0
         if client is not None:
+            try:
+                n_workers = len(client.scheduler_info()["workers"])
+            except Exception:  # noqa: BLE001 - a cluster going down: the count is only a report
+                pass
             client.close()
         if cluster is not None:
             cluster.close()

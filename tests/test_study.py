@@ -232,3 +232,35 @@ def test_a_rerun_loop_flies_as_a_loop_built_for_the_run(blowfly):
         np.testing.assert_array_equal(reused.log.torque_commanded, r.log.torque_commanded)
     a, b = (fly_run(t, study.setup).log.x for t in study.tasks[::2])
     assert not np.array_equal(a, b)  # the runs' numbers did change the flights
+
+
+def test_a_task_that_kills_its_worker_is_a_failed_row(tmp_path, monkeypatch):
+    """A task whose process dies (a crash, the memory) on every worker that runs it comes back
+    as a failed row with Dask's reason; the other rows are there."""
+    from analysis.study import Study
+
+    (tmp_path / "vifs_test_crash.py").write_text(
+        "import os\n\ndef evaluate(task, setup):\n"
+        "    if task['task'] == 1:\n        os._exit(1)\n    return {'x': 2.0 * task['task']}\n")
+    monkeypatch.syspath_prepend(str(tmp_path))  # the workers start with this sys.path
+    study = Study(kind="test", evaluate="vifs_test_crash:evaluate", setup={},
+                  tasks=[{"task": i} for i in range(3)], inputs=[], outputs=["x"])
+    # Dask gives a task up after it killed 4 workers (one here, restarted by its nanny each
+    # time). One task at a time on the worker (saturation 1): none other was there to blame
+    import dask
+    import dask.distributed  # noqa: F401 - its defaults in the config before it is changed
+
+    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+        r = run_study(study, tmp_path / "s", workers=1)
+    assert [row["status"] for row in r.rows] == ["ok", "failed", "ok"]
+    assert "KilledWorker" in r.rows[1]["error"] and r.rows[2]["x"] == 4.0
+
+
+def test_an_unreachable_scheduler_is_bad_input(tmp_path, monkeypatch, capsys):
+    import analysis.study as study_mod
+
+    monkeypatch.setattr(study_mod, "CONNECT_TIMEOUT_S", 0.5)
+    assert main(["sweep", "--vary", "wing.length_mm=9,10", "--eval", "forces",
+                 "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "--scheduler tcp://127.0.0.1:9: no Dask scheduler answered" in err[-1]

@@ -39,10 +39,13 @@ import logging
 import math
 import os
 import platform
+import signal
 import sys
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from .io import atomic_open, write_json
@@ -139,7 +142,7 @@ def read_table(path: Path) -> tuple[list[str], list[dict]]:
     header = next(reader, None)
     if header is None:
         return [], []
-    rows = [dict(zip(header, (_parse(c) for c in line))) for line in reader
+    rows = [dict(zip(header, (_parse(c) for c in line), strict=True)) for line in reader
             if len(line) == len(header)]
     return header, rows
 
@@ -204,8 +207,25 @@ def _manifest(study: Study, status: str, rows: int, extra: dict | None = None) -
             "status": status, "rows": rows, "n_tasks": len(study.tasks),
             "evaluate": study.evaluate, "setup": study.setup, **study.describe,
             "columns": study.columns, "versions": versions(),
-            "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "written": datetime.now(UTC).isoformat(timespec="seconds"),
             **(extra or {})}
+
+
+@contextmanager
+def _children_ignore_sigint():
+    """Processes started inside ignore SIGINT for their life: an ignored signal stays ignored
+    across exec, and Python then installs no handler of its own. Ctrl-C at a terminal reaches
+    the whole process group; only the study's own process is to stop on it (and close the
+    cluster), not every worker with a traceback of its own. (A SIGINT in the second the
+    workers take to start is lost; the next one stops the study.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def default_workers() -> int:
@@ -244,8 +264,9 @@ KilledWorker), is a failed row with the reason."""
             if scheduler is None:
                 n = min(workers or default_workers(), len(todo))
                 # quiet: a restarted worker is the runner's business, not the user's
-                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.ERROR)
+                with _children_ignore_sigint():
+                    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                           dashboard_address=None, silence_logs=logging.ERROR)
                 client = Client(cluster)
             else:
                 try:

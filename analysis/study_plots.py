@@ -67,7 +67,7 @@ def eigenvalue_loci_figure(rows: list[dict], key: str) -> Figure:
     fig = _figure(4.5, 9.0)
     axes = fig.subplots(1, len(SUBSYSTEMS))
     vals = [_value(r, key) for r in ok]
-    for ax, (name, n) in zip(axes, SUBSYSTEMS.items()):
+    for ax, (name, n) in zip(axes, SUBSYSTEMS.items(), strict=True):
         for i in range(1, n + 1):
             sc = ax.scatter([_value(r, f"{name}_eig{i}_re") for r in ok],
                             [_value(r, f"{name}_eig{i}_im") for r in ok], c=vals,
@@ -91,7 +91,7 @@ def montecarlo_figure(rows: list[dict]) -> Figure:
     panels = (("recovery_time_s", "recovery time (ms)", 1e3),
               ("peak_torque_to_limit", "peak commanded torque / limit", 1.0),
               ("position_rms_m", "position RMS error (mm)", 1e3))
-    for ax, (key, label, scale) in zip(axes, panels):
+    for ax, (key, label, scale) in zip(axes, panels, strict=True):
         data = {c: [scale * _value(r, key) for r in rows
                     if r["controller"] == c and r["status"] == "ok"] for c in controllers}
         data = {c: [x for x in v if math.isfinite(x)] for c, v in data.items()}

@@ -101,7 +101,7 @@ def points(vary: dict[str, dict], sample: int | None, seed: int) -> list[dict]:
                                  "A:B:N for a grid")
             else:
                 axes.append(np.linspace(*v["range"], v["n"]).tolist())
-        return [dict(zip(keys, combo)) for combo in itertools.product(*axes)]
+        return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*axes)]
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(sample):

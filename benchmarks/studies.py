@@ -96,10 +96,11 @@ def main(argv=None) -> int:
     same = len({json.dumps(_rows(t), sort_keys=True) for t in tables.values()}) == 1
     if tables and serial_rows:  # and the serial loop's outputs, through the table's text
         t = next(iter(tables.values()))
-        same = same and all(r[o] == s[o] for r, s in zip(t, serial_rows) for o in study.outputs)
+        same = same and all(r[o] == s[o] for r, s in zip(t, serial_rows, strict=True)
+                           for o in study.outputs)
     ref = results.get("serial_rebuilt", {}).get("wall_s")
     one = results.get("dask_1", {}).get("wall_s")
-    for k, v in results.items():
+    for v in results.values():
         v["runs_per_s"] = a.runs / v["wall_s"]
         v["runs_per_s_per_core"] = v["runs_per_s"] / v["workers"]
         v["speedup_vs_serial_rebuilt"] = ref / v["wall_s"] if ref else None

@@ -265,7 +265,7 @@ class DiscreteGust:
         """params: the model's parameters by name (PARAMS among them); None: this gust's own
         numbers as constants."""
         if params is None:
-            params = dict(zip(self.PARAMS, self.param_values()))
+            params = dict(zip(self.PARAMS, self.param_values(), strict=True))
         speed, start, duration = (params[k] for k in ("gust_speed", "gust_start",
                                                       "gust_duration"))
         d = ca.vertcat(*(params[f"gust_direction_{c}"] for c in "xyz"))

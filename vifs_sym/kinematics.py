@@ -22,6 +22,7 @@ Rates come from exact symbolic differentiation in tau; d/dt = f d/dtau.
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from .layout import Layout
 
@@ -70,3 +71,88 @@ def nominal_parameters(ins) -> list[float]:
     one = [k.stroke_amplitude, k.stroke_offset, k.stroke_shape, k.aoa_mid,
            k.rotation_shape, k.rotation_phase]
     return one + one
+
+
+# ---------------------------------------------------------------------------------------------
+# Measured kinematics: a Fourier series per wing and angle
+
+
+class FourierKinematics:
+    """Wing kinematics as a Fourier series per wing and angle, the form in which measured
+    insect kinematics are published (issue 14):
+
+        angle(tau) = a0 + sum_{n=1..N} a_n cos(2 pi n tau) + b_n sin(2 pi n tau),   tau = f t
+
+    for the stroke and the rotation of each wing (rad inside; the conventions of the family
+    above: tau = 0 the rear reversal, stroke positive forward, rotation 0 with the wing
+    perpendicular to the stroke plane). The parameter vector is, per wing (left, then right)
+    and per angle, a0, a1..aN, b1..bN; rates come from exact symbolic differentiation in tau,
+    as the family's do."""
+
+    ANGLES = ("stroke", "rotation")
+
+    def __init__(self, n_harmonics: int):
+        if int(n_harmonics) != n_harmonics or not 1 <= n_harmonics <= 200:
+            raise ValueError(f"n_harmonics = {n_harmonics}; expected an integer from 1 to 200")
+        self.n = int(n_harmonics)
+        tau = ca.SX.sym("tau")
+        c = ca.SX.sym("c", self.per_wing)
+        q = []
+        for j in range(len(self.ANGLES)):
+            a0, a, b = self._split(c[j * self.per_angle:(j + 1) * self.per_angle])
+            k = ca.DM(range(1, self.n + 1))
+            q.append(a0 + ca.dot(a, ca.cos(2 * ca.pi * k * tau))
+                     + ca.dot(b, ca.sin(2 * ca.pi * k * tau)))
+        q = ca.vertcat(*q)
+        dq = ca.jacobian(q, tau)
+        self.function = ca.Function(f"fourier_wing_motion_{self.n}", [tau, c],
+                                    [q, dq, ca.jacobian(dq, tau)], ["tau", "c"],
+                                    ["q", "dq_dtau", "d2q_dtau2"])
+
+    @property
+    def per_angle(self) -> int:
+        return 1 + 2 * self.n
+
+    @property
+    def per_wing(self) -> int:
+        return len(self.ANGLES) * self.per_angle
+
+    def _split(self, c):
+        return c[0], c[1:self.n + 1], c[self.n + 1:]
+
+    def names(self, wing: str) -> list[str]:
+        return [f"{angle}_{part}{i}_{wing}" for angle in self.ANGLES
+                for part, i in [("a", 0), *[("a", n) for n in range(1, self.n + 1)],
+                                *[("b", n) for n in range(1, self.n + 1)]]]
+
+    def layout(self) -> Layout:
+        """The parameters: the left wing's stroke then rotation coefficients, then the
+        right wing's (blocks "left" and "right", as kinematics_layout)."""
+        return Layout([(w, self.names(w)) for w in ("left", "right")])
+
+    def motion(self, t, frequency, c):
+        """(q, q_dot, q_ddot) of one wing at time t from its coefficients c."""
+        q, dq, ddq = self.function(frequency * t, c)
+        return q, frequency * dq, frequency**2 * ddq
+
+    def of_family(self, k) -> np.ndarray:
+        """The coefficients of one wing's family motion (its six parameters k) truncated at N
+        harmonics: the discrete Fourier transform of 8 N samples per wingbeat. The family's
+        waveforms are analytic in tau, so the coefficients fall off geometrically and the
+        series converges to the motion (quickly for gentle shapes, slower for a nearly square
+        rotation)."""
+        m = 8 * self.n
+        tau = np.arange(m) / m
+        q = np.array(WING_MOTION.map(m)(tau[None, :], np.tile(np.asarray(k, float)[:, None],
+                                                                 (1, m)))[0])
+        out = []
+        for j in range(len(self.ANGLES)):
+            F = np.fft.rfft(q[j]) / m
+            out += [F[0].real, *(2 * F[1:self.n + 1].real), *(-2 * F[1:self.n + 1].imag)]
+        return np.array(out)
+
+    def nominal(self, ins) -> np.ndarray:
+        """Both wings' coefficients of the preset's nominal family kinematics."""
+        k = nominal_parameters(ins)[:len(WING_PARAMS)]
+        one = self.of_family(k)
+        return np.concatenate([one, one])

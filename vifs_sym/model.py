@@ -32,7 +32,7 @@ from .body import BODY, BODY_STATE, rigid_body_derivative, stroke_to_body
 from .controls import kinematic_bounds
 from .environment import Environment
 from .frames import euler_to_rotation
-from .kinematics import kinematics_layout, nominal_parameters, wing_motion
+from .kinematics import FourierKinematics, kinematics_layout, nominal_parameters, wing_motion
 from .layout import Layout
 from .params import Insect
 from .sensors.base import Sensor, SensorContext
@@ -85,7 +85,8 @@ def model_params(ins: Insect, environment: Environment) -> np.ndarray:
 class FlightModel:
     def __init__(self, insect: Insect, drive: str = "prescribed", aero_load: bool = True,
                  saturate: bool = True, environment: Environment | None = None,
-                 sensors: tuple[Sensor, ...] | list[Sensor] = (), body_fixed: bool = False):
+                 sensors: tuple[Sensor, ...] | list[Sensor] = (), body_fixed: bool = False,
+                 kinematics: FourierKinematics | None = None):
         """aero_load: feed the aerodynamic load back into the thorax (actuator.py).
         body_fixed: hold the body where its state puts it (a tethered insect, or the robofly):
         its derivatives are zero, the wings, sensors and every output still run.
@@ -93,9 +94,17 @@ class FlightModel:
         actuator would (optimisers that impose the limit as a constraint may switch it off).
         environment: sky, magnetic field, ground, gusts (default: environment.Environment()).
         sensors: sensor models (vifs_sym.sensors); their states follow the body's (and wings')
-        in x, their outputs follow the model's in y, each block named after the sensor."""
+        in x, their outputs follow the model's in y, each block named after the sensor.
+        kinematics: with the prescribed drive, the wing motion as a Fourier series per wing and
+        angle (kinematics.FourierKinematics: u its coefficients, u0 the series of the preset's
+        nominal kinematics) instead of the six-parameter family (u the 12 parameters)."""
         if drive not in DRIVES:
             raise ValueError(f"drive = {drive!r}; expected one of {DRIVES}")
+        if kinematics is not None and drive != "prescribed":
+            raise ValueError("kinematics: a Fourier series prescribes the wing motion; expected "
+                             "drive='prescribed'")
+        self.kinematics = kinematics
+        self._motion = wing_motion if kinematics is None else kinematics.motion
         self.insect, self.drive, self.aero_load = insect, drive, aero_load
         self.saturate = saturate
         self.body_fixed = body_fixed
@@ -113,7 +122,7 @@ class FlightModel:
             self.input = Layout([("torque", ["u_stroke_l", "u_rotation_l",
                                              "u_stroke_r", "u_rotation_r"])])
         else:
-            self.input = kinematics_layout()
+            self.input = kinematics_layout() if kinematics is None else kinematics.layout()
         self.n_core = sum(len(n) for _, n in blocks)  # body (and wing) states
         blocks += [(s.name, s.state_names()) for s in self.sensors if s.state_names()]
         self.state = Layout(blocks)
@@ -122,8 +131,9 @@ class FlightModel:
         self.param = Layout(PARAMS + ([("environment_extra", extra)] if extra else []))
         self.output = Layout(OUTPUTS + [(s.name, s.output_names()) for s in self.sensors])
         self.p0 = model_params(insect, self.environment)
-        self.u0 = (np.array(nominal_parameters(insect)) if drive == "prescribed"
-                   else np.zeros(4))
+        self.u0 = (np.zeros(4) if drive != "prescribed"
+                   else np.array(nominal_parameters(insect)) if kinematics is None
+                   else kinematics.nominal(insect))
         self.x0 = np.concatenate([np.zeros(self.n_core)]
                                  + [s.initial_state() for s in self.sensors])
         self.function = self._build()
@@ -167,7 +177,7 @@ class FlightModel:
         p_aero, p_act = 0, 0
         for i, (_, side) in enumerate(WINGS):
             if self.drive == "prescribed":
-                q, dq, ddq = wing_motion(t, P["frequency"], self.input.get(u, WING_SIDES[i]))
+                q, dq, ddq = self._motion(t, P["frequency"], self.input.get(u, WING_SIDES[i]))
             else:
                 sfx = WINGS[i][0]
                 q = self.state.get(x, [f"stroke_{sfx}", f"rotation_{sfx}"])

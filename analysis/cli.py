@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import difflib
 import logging
 import math
@@ -320,9 +321,23 @@ def cmd_species(args) -> int:
 
 def cmd_forces(args) -> int:
     ins = load_insect(args.species, args.set)
-    r = fz.hover_forces(ins, n_phases=args.phases)
+    if args.kinematics is None:
+        r = fz.hover_forces(ins, n_phases=args.phases)
+        record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set)}
+        _emit(args, record, format_forces(r, ins))
+        return EXIT_OK
+    from vifs_sym.measured import load_kinematics
+
+    measured = load_kinematics(args.kinematics)  # a ParameterError names the field: exit 2
+    model = FlightModel(ins, drive="prescribed", kinematics=measured.kinematics)
+    r = fz.hover_forces(ins, n_phases=args.phases, model=model, u=measured.coefficients)
+    r = dataclasses.replace(r, kinematics={"measured": measured.to_dict()})
     record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set)}
-    _emit(args, record, format_forces(r, ins))
+    fit = (f", fitted to its time series: RMS residual {measured.fit_rms_deg:.3g} deg"
+           if measured.fitted else "")
+    text = (f"wing kinematics: {measured.name} from {args.kinematics} ({measured.n_harmonics} "
+            f"harmonics{fit}); source: {measured.source}\n" + format_forces(r, ins))
+    _emit(args, record, text)
     return EXIT_OK
 
 
@@ -1450,6 +1465,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "and each phase takes ~3.5 kB"),
                    help=f"phases per wingbeat in the quadrature (default 256, at most "
                         f"{MAX_FORCE_PHASES})")
+    p.add_argument("--kinematics", default=None, metavar="FILE",
+                   help="measured wing kinematics instead of the preset's: a TOML file of "
+                        "Fourier coefficients per wing and angle, or a time series fitted by "
+                        "one (format: docs/kinematics.md)")
     p.set_defaults(func=cmd_forces)
 
     p = sub.add_parser(

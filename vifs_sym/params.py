@@ -390,22 +390,23 @@ def list_presets() -> list[str]:
     return sorted(p.stem for p in SPECIES_DIR.glob("*.toml"))
 
 
-def _read_text(path: Path) -> str:
-    """The text of a species file, read only if it is a regular file of at most
-    MAX_FILE_BYTES: a directory, a FIFO (which would wait for a writer forever), a device
-    (/dev/zero never ends) or a socket is refused before it is opened for reading."""
+def _read_text(path: Path, label: str = "species") -> str:
+    """The text of a species file (or another TOML input: `label` names it in the errors),
+    read only if it is a regular file of at most MAX_FILE_BYTES: a directory, a FIFO (which
+    would wait for a writer forever), a device (/dev/zero never ends) or a socket is refused
+    before it is opened for reading."""
     name = str(path)
 
     def refuse(what: str):
-        return ParameterError(f"species: {_shown(name, 300)} {what}; expected a TOML file",
-                              field="species")
+        return ParameterError(f"{label}: {_shown(name, 300)} {what}; expected a TOML file",
+                              field=label)
 
     if "\0" in name:  # the OS cannot even be asked about such a name
         raise refuse("is not a usable path (it holds a NUL character)")
     try:
         st = os.stat(path)  # follows symlinks; a loop is ELOOP
     except FileNotFoundError:
-        raise ParameterError(f"species: file {_shown(name, 300)} not found", field="species") \
+        raise ParameterError(f"{label}: file {_shown(name, 300)} not found", field=label) \
             from None
     except OSError as e:
         raise refuse(f"cannot be read ({e.strerror or e})") from None

@@ -1,0 +1,194 @@
+"""Measured wing kinematics from a file (issue 14): Fourier coefficients as published, or a
+periodic time series fitted by a Fourier series, per wing and angle.
+
+The file is TOML (docs/kinematics.md has the format and an example):
+
+    [meta]
+    name = "..."                # optional
+    source = "..."              # where the numbers come from (required: data without a
+                                # source is not measured data)
+    harmonics = 8               # time series only: the fitted series' harmonics
+
+    [left.stroke]               # and [left.rotation]; [right.*] the same (absent: as left)
+    a0_deg = 0.0
+    a_deg = [..]                # a_1 .. a_N
+    b_deg = [..]                # b_1 .. b_N, as many as a_deg
+    # or a time series over one wingbeat:
+    # phase = [..]              # tau in [0, 1), strictly increasing
+    # angle_deg = [..]
+
+angle(tau) = a0 + sum_n a_n cos(2 pi n tau) + b_n sin(2 pi n tau), tau = f t the wingbeat
+phase, in the conventions of vifs_sym.kinematics: tau = 0 at the rear stroke reversal, stroke
+positive forward, rotation 0 with the wing perpendicular to the stroke plane (angle of attack
+90 deg in hover) and positive with the leading edge tilted forward. Series of fewer harmonics
+than the longest are padded with zeros. Every way a file can be unusable is a ParameterError
+naming the file and the field.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .kinematics import FourierKinematics
+from .params import ParameterError, _read_text
+
+WINGS = ("left", "right")
+MAX_HARMONICS = 200
+
+
+@dataclass(frozen=True)
+class MeasuredKinematics:
+    name: str
+    source: str
+    path: str
+    n_harmonics: int
+    coefficients: np.ndarray  # FourierKinematics(n).layout() order, rad
+    fitted: bool  # from a time series (the fit's RMS residual in fit_rms_deg)
+    fit_rms_deg: float = 0.0
+
+    @property
+    def kinematics(self) -> FourierKinematics:
+        return FourierKinematics(self.n_harmonics)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "source": self.source, "file": self.path,
+                "harmonics": self.n_harmonics, "fitted_from_time_series": self.fitted,
+                "fit_rms_deg": self.fit_rms_deg}
+
+
+def fit_fourier(phase, angle, n: int) -> tuple[np.ndarray, float]:
+    """(a0, a_1..a_n, b_1..b_n) of the least-squares Fourier series of n harmonics through a
+    periodic series (phase in [0, 1)), and the RMS residual, in the units of angle."""
+    phase, angle = np.asarray(phase, float), np.asarray(angle, float)
+    k = np.arange(1, n + 1)
+    A = np.hstack([np.ones((phase.size, 1)), np.cos(2 * np.pi * np.outer(phase, k)),
+                   np.sin(2 * np.pi * np.outer(phase, k))])
+    c = np.linalg.lstsq(A, angle, rcond=None)[0]
+    return c, float(np.sqrt(np.mean((A @ c - angle) ** 2)))
+
+
+def load_kinematics(path) -> MeasuredKinematics:
+    path = Path(path)
+    where = f"kinematics: {path.name}"
+    text = _read_text(path, label="kinematics")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ParameterError(f"{where}: not valid TOML: {e}", field="kinematics") from None
+    except RecursionError:
+        raise ParameterError(f"{where}: nested too deeply for TOML's parser; expected a file "
+                             "of sections and keys", field="kinematics") from None
+
+    def refuse(field: str, what: str):
+        return ParameterError(f"{where}: {field} {what}", field=field)
+
+    unknown = sorted(set(data) - {"meta", *WINGS})
+    if unknown:
+        raise refuse(unknown[0], "is not a section of a kinematics file; expected meta, left, "
+                                 "right")
+    meta = data.get("meta", {})
+    if not isinstance(meta, dict):
+        raise refuse("meta", "is not a section")
+    bad = sorted(set(meta) - {"name", "source", "harmonics"})
+    if bad:
+        raise refuse(f"meta.{bad[0]}", "is not a key of [meta]; expected name, source, "
+                                       "harmonics")
+    source = meta.get("source")
+    if not isinstance(source, str) or not source.strip():
+        raise refuse("meta.source", "is missing; expected where the numbers come from (a "
+                                    "citation, or 'made up' for a test)")
+    name = meta.get("name", path.stem)
+    if not isinstance(name, str):
+        raise refuse("meta.name", "is not a string")
+    if "left" not in data:
+        raise refuse("left", "is missing; expected [left.stroke] and [left.rotation]")
+    harmonics = meta.get("harmonics")
+    series, fitted, rms = {}, False, 0.0
+    for wing in WINGS:
+        sec = data.get(wing, data["left"])
+        if not isinstance(sec, dict):
+            raise refuse(wing, "is not a section")
+        extra = sorted(set(sec) - set(FourierKinematics.ANGLES))
+        if extra:
+            raise refuse(f"{wing}.{extra[0]}", "is not an angle; expected "
+                                               f"{', '.join(FourierKinematics.ANGLES)}")
+        for angle in FourierKinematics.ANGLES:
+            field = f"{wing}.{angle}"
+            if angle not in sec or not isinstance(sec[angle], dict):
+                raise refuse(field, "is missing; expected a0_deg, a_deg, b_deg or phase, "
+                                    "angle_deg")
+            c, r = _angle(sec[angle], field, harmonics, refuse)
+            fitted |= r is not None
+            rms = max(rms, r or 0.0)
+            series[field] = c
+    n = max((len(c) - 1) // 2 for c in series.values())
+    coefficients = []
+    for wing in WINGS:
+        for angle in FourierKinematics.ANGLES:
+            c = series[f"{wing}.{angle}"]
+            m = (len(c) - 1) // 2
+            padded = np.zeros(1 + 2 * n)
+            padded[0], padded[1:1 + m], padded[1 + n:1 + n + m] = c[0], c[1:1 + m], c[1 + m:]
+            coefficients.append(np.radians(padded))
+    return MeasuredKinematics(name=name, source=source.strip(), path=str(path), n_harmonics=n,
+                              coefficients=np.concatenate(coefficients), fitted=fitted,
+                              fit_rms_deg=rms)
+
+
+def _numbers(value, field: str, refuse) -> np.ndarray:
+    items = value if isinstance(value, list) else [value]
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in items):
+        raise refuse(field, "is not a number or a list of numbers")
+    out = np.array(items, float)
+    if not np.all(np.isfinite(out)) or np.any(np.abs(out) > 1e4):
+        raise refuse(field, "holds a value that is not finite or beyond 1e4 deg")
+    return out
+
+
+def _angle(sec: dict, field: str, harmonics, refuse):
+    """(a0, a_1..a_m, b_1..b_m) in degrees, and the fit's RMS residual (None: given)."""
+    keys = set(sec)
+    if keys <= {"a0_deg", "a_deg", "b_deg"} and "a0_deg" in keys:
+        a0 = _numbers(sec["a0_deg"], f"{field}.a0_deg", refuse)
+        a = _numbers(sec.get("a_deg", []), f"{field}.a_deg", refuse)
+        b = _numbers(sec.get("b_deg", []), f"{field}.b_deg", refuse)
+        if a0.size != 1:
+            raise refuse(f"{field}.a0_deg", "is not one number")
+        if a.size != b.size:
+            raise refuse(f"{field}.b_deg", f"has {b.size} coefficients and a_deg {a.size}; "
+                                           "expected as many")
+        if a.size > MAX_HARMONICS:
+            raise refuse(f"{field}.a_deg", f"has {a.size} harmonics; expected at most "
+                                           f"{MAX_HARMONICS}")
+        if a.size == 0 and field.endswith("stroke"):
+            raise refuse(f"{field}.a_deg", "is empty: a stroke that does not move; expected "
+                                           "at least one harmonic")
+        return np.concatenate([a0, a, b]), None
+    if keys == {"phase", "angle_deg"}:
+        phase = _numbers(sec["phase"], f"{field}.phase", refuse)
+        angle = _numbers(sec["angle_deg"], f"{field}.angle_deg", refuse)
+        if phase.size != angle.size:
+            raise refuse(f"{field}.angle_deg", f"has {angle.size} values and phase "
+                                               f"{phase.size}; expected as many")
+        if np.any(phase < 0) or np.any(phase >= 1) or np.any(np.diff(phase) <= 0):
+            raise refuse(f"{field}.phase", "is not strictly increasing in [0, 1); expected "
+                                           "the wingbeat phase of each sample")
+        if harmonics is None:
+            raise refuse("meta.harmonics", "is missing; expected the harmonics of the series "
+                                           "fitted to the time series")
+        if isinstance(harmonics, bool) or not isinstance(harmonics, int) or not (
+                1 <= harmonics <= MAX_HARMONICS):
+            raise refuse("meta.harmonics", f"= {harmonics!r}; expected a whole number from 1 "
+                                           f"to {MAX_HARMONICS}")
+        if phase.size < 2 * harmonics + 1:
+            raise refuse(f"{field}.phase", f"has {phase.size} samples; {harmonics} harmonics "
+                                           f"need at least {2 * harmonics + 1}")
+        c, rms = fit_fourier(phase, angle, harmonics)
+        return c, rms if math.isfinite(rms) else 0.0
+    raise refuse(field, f"has keys {sorted(keys)}; expected a0_deg, a_deg, b_deg (a series) "
+                        "or phase, angle_deg (a time series)")

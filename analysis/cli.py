@@ -115,14 +115,15 @@ def _cut(text: str, limit: int = 40) -> str:
     return text if len(text) <= limit else f"{text[:limit - 3]}... ({len(text)} characters)"
 
 
-def _check_key(key: str) -> None:
+def _check_key(key: str, option: str = "--set") -> None:
+    """A preset field's name, or one UsageError of `option` suggesting the closest one."""
     known = [f"{f.section}.{f.key}" for f in schema()]
     if key in known:
         return
     close = difflib.get_close_matches(key, known, n=1, cutoff=0.8)
     hint = (f"did you mean {close[0]}?" if close
             else "expected one of " + ", ".join(known))
-    raise UsageError(f"--set: unknown parameter {_cut(key)!r}; {hint}")
+    raise UsageError(f"{option}: unknown parameter {_cut(key)!r}; {hint}")
 
 
 def load_insect(species: str | None, sets: list[tuple[str, object]]) -> Insect:
@@ -670,13 +671,6 @@ def cmd_maneuver(args) -> int:
     return EXIT_OK
 
 
-# units of --start: what a person quotes for each state
-_START_UNITS = {**{n: (math.pi / 180, "deg") for n in ("roll", "pitch", "yaw")},
-                **{n: (1e-3, "mm") for n in ("x", "y", "z")},
-                **{n: (1e-2, "cm/s") for n in ("vx", "vy", "vz")},
-                **{n: (1.0, "rad/s") for n in ("wx", "wy", "wz")}}
-
-
 def _key_values(option: str, text: str, known: dict) -> dict[str, float]:
     """'a=1,b=2' -> {'a': 1.0, 'b': 2.0}, every key one of `known`, every value finite."""
     out = {}
@@ -712,16 +706,18 @@ _DEFAULT_START = "roll=15,pitch=15,x=5"
 def _start(text: str | None) -> dict[str, float]:
     """--start roll=15,pitch=15,x=5 (deg, mm, cm/s, rad/s) -> deviations in SI; None: the
     default start (a maneuver flight starts from hover instead, cmd_fly)."""
+    from .closed_loop import START_UNITS
+
     text = _DEFAULT_START if text is None else text
-    known = {n: f"{u} from hover" for n, (_, u) in _START_UNITS.items()}
+    known = {n: f"{u} from hover" for n, (_, u) in START_UNITS.items()}
     kv = _key_values("--start", text, known)
     for k, v in kv.items():
         if abs(v) > _START_LIMITS[k]:
             raise UsageError(f"--start: {k} = {v:g} is not usable; expected at most "
-                             f"{_START_LIMITS[k]:g} {_START_UNITS[k][1]} either way"
+                             f"{_START_LIMITS[k]:g} {START_UNITS[k][1]} either way"
                              + (" (ZYX Euler angles are singular at 90 deg)" if k == "pitch"
                                 else ""))
-    return {k: v * _START_UNITS[k][0] for k, v in kv.items()}
+    return {k: v * START_UNITS[k][0] for k, v in kv.items()}
 
 
 def _wind_limit() -> float:
@@ -884,17 +880,17 @@ def cmd_fly(args) -> int:
     return EXIT_OK
 
 
-# the options a replay file decides (vifs montecarlo's worst runs), with their defaults
-_REPLAYED = {"species": None, "set": [], "controller": "mpc", "maneuver": None,
-             "maneuver_size": None, "maneuver_beats": None, "plan": None, "design": "wingbeat",
-             "feedback": "onboard", "duration": 1.0, "start": None, "gust": None,
-             "mismatch": None, "noise": 1.0, "seed": 0}
+# the options a replay file decides (vifs montecarlo's worst runs): given with --replay, they
+# are refused (the parser records their defaults beside them: args.replayed_defaults)
+_REPLAYED = ("species", "set", "controller", "maneuver", "maneuver_size", "maneuver_beats",
+             "plan", "design", "feedback", "duration", "start", "gust", "mismatch", "noise",
+             "seed")
 
 
 def _replayed(args):
     """--replay FILE: the run's vehicle and Scenario; an option that the file decides, given
     too, is refused (which of the two was meant is not ours to guess)."""
-    given = [k for k, v in _REPLAYED.items() if getattr(args, k) != v]
+    given = [k for k, v in args.replayed_defaults.items() if getattr(args, k) != v]
     if given:
         raise UsageError(f"--replay: --{given[0].replace('_', '-')} given too; expected "
                          "--replay alone (the file holds the vehicle and the whole scenario)")
@@ -1139,12 +1135,8 @@ def _vary(texts: list[str]) -> dict:
             key, spec = parse_vary(text)
         except ValueError as e:
             raise UsageError(str(e)) from e
-        f = fields.get(key)
-        if f is None:
-            close = difflib.get_close_matches(key, list(fields), n=1, cutoff=0.8)
-            raise UsageError(f"--vary: unknown parameter {_cut(key)!r}; "
-                             + (f"did you mean {close[0]}?" if close
-                                else "expected a preset field such as wing.length_mm"))
+        _check_key(key, "--vary")
+        f = fields[key]
         if f.kind != "float" or f.size != 1:
             raise UsageError(f"--vary {key}: a {'list' if f.size > 1 else f.kind} field; "
                              "expected a field of one number")
@@ -1162,31 +1154,26 @@ def _vary(texts: list[str]) -> dict:
 def sweep_arguments(args) -> tuple[dict, str]:
     """The sweep's make_sweep arguments and the output to plot, every option checked (before
     anything is computed: a grid too large to list is refused by its size)."""
-    from .sweep import EVALUATIONS
+    from .sweep import chosen_outputs, grid_axes
 
     load_insect(args.species, args.set)  # the base vehicle: bad --species/--set first
     vary = _vary(args.vary)
-    if args.sample is None:
-        missing = [k for k, v in vary.items() if "values" not in v and v["n"] is None]
-        if missing:
-            raise UsageError(f"--vary {missing[0]}: a range A:B without N needs --sample; "
-                             "expected A:B:N for a grid")
-        size = math.prod(len(v["values"]) if "values" in v else v["n"] for v in vary.values())
-        if size > MAX_TASKS:
-            raise UsageError(f"--vary: the grid has {size:.4g} points; expected at most "
-                             f"{MAX_TASKS} (fewer points, or --sample N)")
-    known = EVALUATIONS[args.evaluation]
-    outputs = known if args.outputs is None else [o.strip() for o in args.outputs.split(",")]
-    for o in outputs:
-        if o not in known:
-            raise UsageError(f"--outputs: {_cut(o)!r} is not an output of {args.evaluation}; "
-                             f"expected some of {', '.join(known)}")
+    try:
+        if args.sample is None:
+            size = math.prod(len(a) for a in grid_axes(vary))
+            if size > MAX_TASKS:
+                raise UsageError(f"--vary: the grid has {size:.4g} points; expected at most "
+                                 f"{MAX_TASKS} (fewer points, or --sample N)")
+        outputs = chosen_outputs(args.evaluation, None if args.outputs is None else
+                                 [o.strip() for o in args.outputs.split(",")])
+    except ValueError as e:
+        raise UsageError(str(e)) from e
     plot = args.plot or outputs[0]
     if plot not in outputs:
         raise UsageError(f"--plot: {_cut(plot)!r} is not a kept output; expected one of "
                          f"{', '.join(outputs)}")
     return {"species": args.species or DEFAULT_SPECIES, "sets": args.set, "vary": vary,
-            "evaluation": args.evaluation, "outputs": list(outputs), "sample": args.sample,
+            "evaluation": args.evaluation, "outputs": outputs, "sample": args.sample,
             "seed": args.seed}, plot
 
 
@@ -1236,7 +1223,7 @@ def _spread(option: str, text: str | None, known: dict, default):
 
 def montecarlo_arguments(args) -> dict:
     """The Monte Carlo's make_montecarlo arguments, every option checked."""
-    from .montecarlo import START_UNITS
+    from .closed_loop import START_UNITS
 
     load_insect(args.species, args.set)
     controllers = [c.strip() for c in args.controller.split(",")]
@@ -1246,7 +1233,7 @@ def montecarlo_arguments(args) -> dict:
     if len(set(controllers)) != len(controllers):
         raise UsageError(f"--controller: {args.controller!r} names a controller twice")
     start = _spread("--start-spread", args.start_spread,
-                    {n: "deg, mm, cm/s or rad/s" for n in START_UNITS}, None)
+                    {n: f"a spread in {u}" for n, (_, u) in START_UNITS.items()}, None)
     for k, v in (start or {}).items():
         limit = _START_LIMITS[k]
         if v > limit:
@@ -1696,7 +1683,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "vehicle, controller, start, gust, mismatch, noise and seed, exactly; "
                         "the scenario options above are then not given")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plots and data here")
-    p.set_defaults(func=cmd_fly)
+    p.set_defaults(func=cmd_fly, replayed_defaults={k: p.get_default(k) for k in _REPLAYED})
 
     _add_study_commands(sub, common)
     return parser

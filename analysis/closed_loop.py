@@ -65,6 +65,12 @@ MANEUVERS = ("climb", "yaw", "hop", "saccade")
 PREDICTIONS = ("nonlinear", "linear")
 ONBOARD_SENSORS = "ocelli,compass,halteres,optic_flow"
 APPLIED = ["u_stroke_l", "u_rotation_l", "u_stroke_r", "u_rotation_r"]
+# a start's deviations in the units a person quotes for each state: name -> (SI per unit, unit)
+# (vifs fly --start, vifs montecarlo --start-spread)
+START_UNITS = {**{n: (math.pi / 180, "deg") for n in ("roll", "pitch", "yaw")},
+               **{n: (1e-3, "mm") for n in ("x", "y", "z")},
+               **{n: (1e-2, "cm/s") for n in ("vx", "vy", "vz")},
+               **{n: (1.0, "rad/s") for n in ("wx", "wy", "wz")}}
 # relative model mismatch: name -> the preset keys it scales
 MISMATCH_KEYS = {"mass": ["body.mass_mg"], "inertia": ["body.inertia_mg_mm2"],
                  "quality_factor": ["actuator.quality_factor"],

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from ocp.design import AXES
+from ocp.exact_plan import sqp_outcome
 from vifs_sym.body import BODY
 
 from .closed_loop import ATTITUDE_TOL, POSITION_TOL, VELOCITY_TOL, FlightResult
@@ -65,8 +66,7 @@ def _tracking_lines(s: dict) -> list[str]:
                       f"{acc['angular_rad_s2']:.3g} rad/s2" if acc else ""))
     if plan.get("model") == "exact" and plan.get("check"):
         st, sim = plan["solve"], plan["check"]["simulator"]
-        how = ("converged" if st["converged"] else "stationary" if st["stationary"]
-               else "NOT converged")
+        how = sqp_outcome(st["converged"], st["stationary"])
         out.append(f"              the plan solved on the exact one-wingbeat map near the "
                    f"planner's ({plan['n_plan']} + {plan['n_beats'] - plan['n_plan']} hover "
                    f"wingbeats, {plan['check']['solve_s']:.1f} s, SQP {how}): flown open loop "

@@ -29,11 +29,9 @@ import math
 
 import numpy as np
 
+from .closed_loop import START_UNITS
 from .study import Study, task_seeds
 
-START_UNITS = {**{n: math.pi / 180 for n in ("roll", "pitch", "yaw")},
-               **{n: 1e-3 for n in ("x", "y", "z")}, **{n: 1e-2 for n in ("vx", "vy", "vz")},
-               **{n: 1.0 for n in ("wx", "wy", "wz")}}
 DEFAULT_START_SPREAD = {"roll": 15.0, "pitch": 15.0, "x": 5.0, "y": 5.0, "z": 5.0}
 # inertia only by default: with onboard feedback (no position sensed, no integral action) a
 # heavier vehicle settles into a steady sink faster than the recovery's 2 cm/s
@@ -84,7 +82,8 @@ def make_montecarlo(species: str, sets: list, runs: int, controllers: list[str],
     inputs = [k for k in tasks[0] if k != "task"] if tasks else []
     describe = {"runs": runs, "controllers": controllers, "seed": seed,
                 "distributions": {
-                    "start": {k: f"uniform +-{a:g} {_unit(k)}" for k, a in start_spread.items()},
+                    "start": {k: f"uniform +-{a:g} {START_UNITS[k][1]}"
+                              for k, a in start_spread.items()},
                     "gust": (f"peak speed uniform in [0, {gust_speed:g}] m/s, horizontal "
                              f"direction uniform, start uniform in [{GUST_START[0]:g}, "
                              f"{GUST_START[1]:g}] s, {GUST_DURATION * 1e3:g} ms long"),
@@ -97,18 +96,14 @@ def make_montecarlo(species: str, sets: list, runs: int, controllers: list[str],
                  tasks=tasks, inputs=inputs, outputs=list(OUTPUTS), describe=describe)
 
 
-def _unit(state: str) -> str:
-    return ("deg" if state in ("roll", "pitch", "yaw") else "mm" if state in "xyz"
-            else "cm/s" if state.startswith("v") else "rad/s")
-
-
 def scenario_of(task: dict, setup: dict):
     """The run's analysis.closed_loop.Scenario (SI)."""
     from vifs_sym.environment import DiscreteGust
 
     from .closed_loop import Scenario
 
-    start = {k[6:]: v * START_UNITS[k[6:]] for k, v in task.items() if k.startswith("start_")}
+    start = {k[6:]: v * START_UNITS[k[6:]][0] for k, v in task.items()
+             if k.startswith("start_")}
     gust = None
     if task.get("gust_speed_m_s", 0.0) > 0:
         h = math.radians(task["gust_heading_deg"])

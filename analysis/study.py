@@ -36,7 +36,6 @@ import importlib
 import io
 import json
 import logging
-import math
 import os
 import platform
 import signal
@@ -327,10 +326,6 @@ def task_seeds(seed: int, n: int) -> list[int]:
     import numpy as np
 
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n)]
-
-
-def finite(values) -> list[float]:
-    return [float(v) for v in values if isinstance(v, (int, float)) and math.isfinite(v)]
 
 
 __all__ = ["FIXED", "MANIFEST", "TABLE", "Study", "StudyError", "StudyResult", "check_resume",

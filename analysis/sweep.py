@@ -45,6 +45,9 @@ EVALUATIONS["stability"] = EVALUATIONS["trim"] + [
     for part in ("re", "im")]
 
 
+MAX_AXIS_POINTS = 100_000  # of one varied field (a study's tasks are bounded by the CLI too)
+
+
 def parse_vary(text: str) -> tuple[str, dict]:
     """'key=a:b:n' or 'key=v1,v2' -> (key, {"range": (a, b), "n": n} or {"values": [...]}).
     ValueError names what is wrong."""
@@ -78,6 +81,9 @@ def parse_vary(text: str) -> tuple[str, dict]:
                                  "number of points >= 2") from None
             if n < 2:
                 raise ValueError(f"--vary {key}={spec}: N = {n}; expected >= 2 points")
+            if n > MAX_AXIS_POINTS:  # before a grid of them is listed
+                raise ValueError(f"--vary {key}: N = {n}; expected at most {MAX_AXIS_POINTS} "
+                                 "points")
         if not a < b:
             raise ValueError(f"--vary {key}={spec}: expected A < B")
         return key, {"range": (a, b), "n": n}
@@ -87,21 +93,40 @@ def parse_vary(text: str) -> tuple[str, dict]:
     return key, {"values": values}
 
 
+def grid_axes(vary: dict[str, dict]) -> list[list[float]]:
+    """The grid's values of each varied field (a range needs its N here); the grid is their
+    product, len(axes[0]) x len(axes[1]) x ... points."""
+    axes = []
+    for k, v in vary.items():
+        if "values" in v:
+            axes.append(v["values"])
+        elif v["n"] is None:
+            raise ValueError(f"--vary {k}: a range A:B without N needs --sample; expected "
+                             "A:B:N for a grid")
+        else:
+            axes.append(np.linspace(*v["range"], v["n"]).tolist())
+    return axes
+
+
+def chosen_outputs(evaluation: str, outputs: list[str] | None) -> list[str]:
+    """The outputs kept (default: all of the evaluation's), each checked."""
+    if evaluation not in EVALUATIONS:
+        raise ValueError(f"--eval: {evaluation!r}; expected one of {', '.join(EVALUATIONS)}")
+    known = EVALUATIONS[evaluation]
+    outputs = list(known) if not outputs else list(outputs)
+    for o in outputs:
+        if o not in known:
+            raise ValueError(f"--outputs: {o[:40]!r} is not an output of {evaluation}; "
+                             f"expected some of {', '.join(known)}")
+    return outputs
+
+
 def points(vary: dict[str, dict], sample: int | None, seed: int) -> list[dict]:
     """The study's points: {key: value} each (module docstring)."""
     keys = list(vary)
     if sample is None:
-        axes = []
-        for k in keys:
-            v = vary[k]
-            if "values" in v:
-                axes.append(v["values"])
-            elif v["n"] is None:
-                raise ValueError(f"--vary {k}: a range A:B without N needs --sample; expected "
-                                 "A:B:N for a grid")
-            else:
-                axes.append(np.linspace(*v["range"], v["n"]).tolist())
-        return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*axes)]
+        return [dict(zip(keys, combo, strict=True))
+                for combo in itertools.product(*grid_axes(vary))]
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(sample):
@@ -117,14 +142,7 @@ def points(vary: dict[str, dict], sample: int | None, seed: int) -> list[dict]:
 def make_sweep(species: str, sets: list, vary: dict[str, dict], evaluation: str,
                outputs: list[str] | None = None, sample: int | None = None,
                seed: int = 0) -> Study:
-    if evaluation not in EVALUATIONS:
-        raise ValueError(f"--eval: {evaluation!r}; expected one of {', '.join(EVALUATIONS)}")
-    known = EVALUATIONS[evaluation]
-    outputs = list(known) if not outputs else list(outputs)
-    for o in outputs:
-        if o not in known:
-            raise ValueError(f"--outputs: {o!r} is not an output of {evaluation}; expected "
-                             f"some of {', '.join(known)}")
+    outputs = chosen_outputs(evaluation, outputs)
     pts = points(vary, sample, seed)
     tasks = [{"task": i, **p} for i, p in enumerate(pts)]
     describe = {"vary": {k: {**v, "range": list(v["range"])} if "range" in v else v

@@ -90,17 +90,13 @@ def _change(c: dict) -> str:
     return ", ".join(parts) or "-"
 
 
-def _state(st) -> str:
-    return "converged" if st.converged else "stationary" if st.stationary else "NOT converged"
-
-
 def plan_line(case: str, fb: str, plan) -> str:
     """The exact plan's figures: solve, open-loop check (ocp.exact_plan.check_plan)."""
     st, c = plan.stats, plan.check
     sim = c["simulator"]
     return (f"{case} ({fb}): exact plan of {plan.n_beats} wingbeats ({plan.n_plan} + hover) in "
             f"{c['solve_s']:.1f} s, {st.iterations} SQP iterations "
-            f"({_state(st)}; map {st.model_s:.1f} s, QP {st.qp_s:.1f} s); torque beyond "
+            f"({st.outcome}; map {st.model_s:.1f} s, QP {st.qp_s:.1f} s); torque beyond "
             f"{plan.torque_margin:g} x limit {st.slack_max * 100:.1f} % of it; open loop on "
             f"the Simulator: end error {sim['end']['position_m'] * 1e3:.2g} mm, "
             f"{math.degrees(sim['end']['attitude_rad']):.2g} deg, peak torque "

@@ -77,6 +77,11 @@ from .tracking import Plan
 PLAN_MODELS = ("averaged", "exact")
 
 
+def sqp_outcome(converged: bool, stationary: bool) -> str:
+    """How the SQP ended, in a word (ExactPlanStats' flags)."""
+    return "converged" if converged else "stationary" if stationary else "NOT converged"
+
+
 @dataclass
 class ExactPlanStats:
     """How the SQP went: iterations, wall time and where it went, what it reached."""
@@ -93,6 +98,10 @@ class ExactPlanStats:
     end_max: float = math.nan  # the end rows' mismatch, scaled
     slack_max: float = math.nan  # the torque beyond margin x limit, fraction of the limit
     history: list[dict] = field(default_factory=list)
+
+    @property
+    def outcome(self) -> str:
+        return sqp_outcome(self.converged, self.stationary)
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("iterations", "converged", "stationary",
@@ -581,4 +590,5 @@ class ExactPlan(Plan):
         return out
 
 
-__all__ = ["PLAN_MODELS", "ExactPlan", "ExactPlanProblem", "ExactPlanStats", "check_plan"]
+__all__ = ["PLAN_MODELS", "ExactPlan", "ExactPlanProblem", "ExactPlanStats", "check_plan",
+           "sqp_outcome"]

@@ -93,8 +93,6 @@ PREDICTIONS = ("wingbeat", "averaged")
 QP_SOLVERS = ("hpipm",)
 
 
-
-
 class _Mapped:
     """A compiled Function of N columns of inputs called through a buffer bound once to NumPy
     arrays: inputs (N, n_i) C-order arrays (CasADi's column-major (n_i, N)), outputs likewise.

@@ -28,14 +28,13 @@ naming the file and the field.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .kinematics import FourierKinematics
-from .params import ParameterError, _read_text
+from .params import ParameterError, _read_toml
 
 WINGS = ("left", "right")
 MAX_HARMONICS = 200
@@ -75,14 +74,7 @@ def fit_fourier(phase, angle, n: int) -> tuple[np.ndarray, float]:
 def load_kinematics(path) -> MeasuredKinematics:
     path = Path(path)
     where = f"kinematics: {path.name}"
-    text = _read_text(path, label="kinematics")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ParameterError(f"{where}: not valid TOML: {e}", field="kinematics") from None
-    except RecursionError:
-        raise ParameterError(f"{where}: nested too deeply for TOML's parser; expected a file "
-                             "of sections and keys", field="kinematics") from None
+    data = _read_toml(path, label="kinematics")
 
     def refuse(field: str, what: str):
         return ParameterError(f"{where}: {field} {what}", field=field)

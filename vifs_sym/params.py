@@ -285,17 +285,7 @@ class Insect:
         too large, not UTF-8, not TOML, a bad value) is a ParameterError naming the file and
         the field."""
         path = Path(path)
-        text = _read_text(path)
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ParameterError(f"species: {path.name}: not valid TOML: {e}",
-                                 field="species") from None
-        except RecursionError:  # tomllib recurses once per level of nesting
-            raise ParameterError(f"species: {path.name}: not usable: nested too deeply for "
-                                 "TOML's parser; expected a file of sections and keys",
-                                 field="species") from None
-        return Insect.from_dict(data, source=str(path))
+        return Insect.from_dict(_read_toml(path), source=str(path))
 
     @staticmethod
     def from_dict(data: dict, source: str = "", where: str | None = None) -> Insect:
@@ -388,6 +378,21 @@ class Insect:
 
 def list_presets() -> list[str]:
     return sorted(p.stem for p in SPECIES_DIR.glob("*.toml"))
+
+
+def _read_toml(path: Path, label: str = "species") -> dict:
+    """The table of a TOML input file (a species preset, or the one `label` names), read as
+    _read_text reads it; anything that is not TOML is a ParameterError naming the file."""
+    text = _read_text(path, label)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ParameterError(f"{label}: {path.name}: not valid TOML: {e}",
+                             field=label) from None
+    except RecursionError:  # tomllib recurses once per level of nesting
+        raise ParameterError(f"{label}: {path.name}: not usable: nested too deeply for "
+                             "TOML's parser; expected a file of sections and keys",
+                             field=label) from None
 
 
 def _read_text(path: Path, label: str = "species") -> str:

@@ -160,9 +160,12 @@ def wing_aero(side, q, dq, v, w, root, P):
     # d r/d theta = r2 L e_up - d cos psi e_span, d r/d psi = d normal
     u = (phi_dot * (r2l * cth * e_t - d * (cpsi * sth * e_t + spsi * flat))
          + theta_dot * (r2l * e_up - d * cpsi * e_span) + psi_dot * d * normal)
-    # the stroke turns the wing about e_z, which has sin theta of it along the span (axis);
-    # the deviation turns it about e_t, normal to the span
-    w_axis = psi_dot + phi_dot * side * sth
+    # the wing's angular velocity from its rotation sequence: the stroke turns the span about
+    # -side e_z (e_t = d flat / d phi = -side e_z x flat), the deviation about e_span x e_up
+    # (d e_span / d theta = e_up), and the rotation psi about the axis itself, so about the axis
+    # w_axis = psi_dot - phi_dot sin theta for both wings
+    spin = -side * phi_dot * np.array([0.0, 0.0, 1.0]) + theta_dot * cross(e_span, e_up)
+    w_axis = psi_dot + spin @ axis
     if P["body_velocity"]:
         u = u + v
     if P["body_rotation"]:

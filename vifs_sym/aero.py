@@ -12,9 +12,13 @@ plane is horizontal). For a wing with stroke angle phi, rotation psi and deviati
     chord  = cos psi e_up + sin psi e_t   trailing edge -> leading edge
     n      = a x chord                wing normal
 
-The wing's angular velocity about its span is psi_dot + phi_dot (e_z . a): with the span
-raised, part of the stroke's turning is about the span itself. At theta = 0 every vector is the
-two-angle model's, exactly.
+The wing's angular velocity about its span, w_a, is taken from the frame itself: (e_up, e_t, a)
+is right-handed (a = e_up x e_t), so the turning rate of that frame about a is (d e_up / dt) . e_t,
+and the wing turns by psi about a on top of it. For both wings this is
+w_a = psi_dot - phi_dot sin theta: the stroke turns the left wing about -e_z and the right wing
+about +e_z, and with the span raised by theta, sin theta of that turning is about a (+-e_span).
+tests/test_wing_symmetry.py checks it against finite differences of the rotation matrix
+[a, chord, n]. At theta = 0 every vector is the two-angle model's, exactly, and w_a = psi_dot.
 
 The centre of pressure sits at span r2 L and a quarter chord from the leading edge, i.e.
 (x0 - 1/4) mean chords ahead of the rotation axis. Its velocity relative to the air, u, has the
@@ -75,18 +79,35 @@ def lift_drag_coefficients(alpha, which: str = "deng2003"):
     return c_n * ca.cos(alpha) - c_t * ca.sin(alpha), c_n * ca.sin(alpha) + c_t * ca.cos(alpha)
 
 
-def wing_frame(q, side: int):
-    """(e_span, e_t, a, chord, n) of a wing at q = (stroke, rotation, deviation); side +1
-    left, -1 right."""
-    phi, psi, theta = q[0], q[1], q[2]
+def _span_frame(q, side: int):
+    """(e_span, e_t, e_up) of a wing at q: the frame before its rotation psi."""
+    phi, theta = q[0], q[2]
     ct, st = ca.cos(theta), ca.sin(theta)
     e_span = ca.vertcat(ct * ca.sin(phi), side * ct * ca.cos(phi), st)
     e_t = ca.vertcat(ca.cos(phi), -side * ca.sin(phi), 0)
     e_up = ca.vertcat(-st * ca.sin(phi), -side * st * ca.cos(phi), ct)
+    return e_span, e_t, e_up
+
+
+def wing_frame(q, side: int):
+    """(e_span, e_t, a, chord, n) of a wing at q = (stroke, rotation, deviation); side +1
+    left, -1 right."""
+    psi = q[1]
+    e_span, e_t, e_up = _span_frame(q, side)
     a = ca.cross(e_up, e_t)
     chord = ca.cos(psi) * e_up + ca.sin(psi) * e_t
     n = ca.cross(a, chord)
     return e_span, e_t, a, chord, n
+
+
+def frame_spin(q, dq, side: int):
+    """The rate at which the stroke and the deviation turn the wing about its axis a: the spin of
+    the rotation-free frame (a, e_up, e_t) about a, (d e_up / dt) . e_t, differentiated from the
+    frame (= -phi_dot sin theta). Written this way rather than as (d chord / dt) . n so that the
+    rotation's own part is dq[1] exactly and the spin is an exact zero where theta and
+    theta_dot are: a wingbeat without deviation keeps its forces bit for bit."""
+    _, e_t, e_up = _span_frame(q, side)
+    return ca.dot(ca.jtimes(e_up, q, dq), e_t)
 
 
 def wing_aero_function(side: int, coefficients: str = "deng2003", body_velocity: bool = True,
@@ -119,7 +140,7 @@ def wing_aero_function(side: int, coefficients: str = "deng2003", body_velocity:
     r_cp = root + r_wing
     jac = ca.jacobian(r_wing, q)
     u = jac @ dq
-    w_a = dq[1] + dq[0] * a[2]  # a[2] = e_z . a
+    w_a = dq[1] + frame_spin(q, dq, side)
     if body_velocity:
         u = u + v
     if body_rotation:

@@ -159,7 +159,7 @@ def test_the_shipped_fry2005_drosophila_kinematics_hover_the_preset_fly():
     """Fry, Sayaman & Dickinson (2005) found quasi-steady mechanisms 'could account for nearly
     all of the mean measured force required to hover' with these kinematics. On the
     drosophila preset (its wing and frequency, the stroke plane horizontal) the quasi-steady
-    model carries 1.17 x the weight with them; the conventions are pinned by the sign of the
+    model carries 1.23 x the weight with them; the conventions are pinned by the sign of the
     lift: with the stroke's or the rotation's sign flipped it points down."""
     from analysis.forces import hover_forces
     from vifs_sym.measured import list_kinematics, load_kinematics
@@ -211,7 +211,7 @@ def test_the_ten_parameter_family_holds_the_fry_kinematics_closer_than_the_six()
     """Fitted to Fry et al.'s measured wingbeat, the family with the deviation (offset,
     amplitude, phase) and the rotation offset leaves 3.6 deg RMS of deviation where the
     six-parameter family of before leaves 11.5, and its lift is within 15 % of the series'
-    (the six: 21 % short). What stays: the stroke's and the rotation's shapes (4.9 and
+    (13 % short; the six: 25 %). What stays: the stroke's and the rotation's shapes (4.9 and
     9.6 deg RMS), which the family's two shape parameters do not follow."""
     from analysis.forces import hover_forces
     from vifs_sym.measured import fit_family, load_kinematics

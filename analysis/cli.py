@@ -219,16 +219,42 @@ def _air(ins: Insect) -> str:
     return "still air" if not any(w) else "wind (" + ", ".join(f"{x:g}" for x in w) + ") m/s"
 
 
+def _stroke_plane(r: fz.HoverForces) -> str:
+    """Where the stroke plane is: horizontal, or its angle to the stream (or the horizontal)."""
+    level_stream = r.airspeed == 0 or r.air_velocity[2] == 0
+    if abs(r.stroke_plane_tilt) < 1e-9 and level_stream:
+        return "stroke plane horizontal"
+    return (f"stroke plane at {_num(math.degrees(r.stroke_plane_tilt), '.4g')} deg to "
+            f"{'the stream' if r.airspeed else 'the horizontal'}, + tilted forward")
+
+
+def _stream_rows(r: fz.HoverForces) -> list[str]:
+    """The mean force in the stream's axes, mN and over the weight."""
+    mN = fz.DISPLAY_UNITS["N"][1]
+    labels = ("thrust, along the flight (against the stream)",
+              "side, + left", "lift, normal to the stream, vertical plane")
+    rows = [f"{'mean force in the stream axes':48s}{'mN':>8s}{'/ weight':>10s}"]
+    rows += [f"  {label:46s}{_num(f * mN, '8.4g')}{_num(f / r.weight, '10.4g')}"
+             for label, f in zip(labels, r.stream_force, strict=True)]
+    return rows
+
+
 def format_forces(r: fz.HoverForces, ins: Insect) -> str:
     uN = fz.DISPLAY_UNITS["N_m"][1]
     mN = fz.DISPLAY_UNITS["N"][1]
-    flow = ("at hover" if r.speed == 0 else
-            f"in a free stream of {r.speed:g} m/s from ahead (advance ratio J = "
-            f"{r.advance_ratio:.3g})")
+    ahead = r.air_velocity[0] < 0 and not any(r.air_velocity[1:])
+    flow = ("at hover" if r.airspeed == 0 else
+            f"in a free stream of {r.airspeed:.4g} m/s{' from ahead' if ahead else ''} "
+            f"(advance ratio J = {r.advance_ratio:.3g})")
+    if r.speed == 0:
+        air = _air(ins)
+    elif not any(ins.environment.wind):
+        air = "the air moving back past it"
+    else:  # the preset's wind and --speed together
+        air = "air at (" + ", ".join(f"{v:.4g}" for v in r.air_velocity) + ") m/s past it"
     lines = [
-        f"{r.species} {flow}: body at rest, pitch {math.degrees(r.pitch):.4g} deg (stroke plane "
-        f"horizontal), {_air(ins) if r.speed == 0 else 'the air moving back past it'}, "
-        f"{r.frequency:g} Hz;",
+        f"{r.species} {flow}: body at rest, pitch {_num(math.degrees(r.pitch), '.4g')} deg "
+        f"(+ nose down; {_stroke_plane(r)}), {air}, {r.frequency:g} Hz;",
         f"wingbeat mean and peak |.| over {r.n_phases} phases",
         "",
         f"{'':40s}{'mean':>10s}{'peak':>10s}  unit",
@@ -246,6 +272,7 @@ def format_forces(r: fz.HoverForces, ins: Insect) -> str:
         f"({r.vertical_force * mN:.4g} mN / {r.weight * mN:.4g} mN, inertial vertical)",
         *([f"mean horizontal force / weight {r.horizontal_force / r.weight:.4g}  (+ forward: "
            "thrust)"] if r.speed else []),
+        *(["", *_stream_rows(r), ""] if r.airspeed else []),
         f"torque limit {r.torque_limit * uN:g} uN m:",
         f"  peak actuator input                  {r.peak_actuator_input * uN:7.4g} uN m  "
         f"{inside[r.actuator_within_limit]}",
@@ -330,8 +357,9 @@ def cmd_species(args) -> int:
 
 def cmd_forces(args) -> int:
     ins = load_insect(args.species, args.set)
+    pitch = None if args.body_pitch is None else math.radians(args.body_pitch)
     if args.kinematics is None:
-        r = fz.hover_forces(ins, n_phases=args.phases, speed=args.speed)
+        r = fz.hover_forces(ins, n_phases=args.phases, speed=args.speed, pitch=pitch)
         record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set)}
         _emit(args, record, format_forces(r, ins))
         return EXIT_OK
@@ -340,7 +368,7 @@ def cmd_forces(args) -> int:
     measured = load_kinematics(args.kinematics)  # a ParameterError names the field: exit 2
     model = FlightModel(ins, drive="prescribed", kinematics=measured.kinematics)
     r = fz.hover_forces(ins, n_phases=args.phases, model=model, u=measured.coefficients,
-                        speed=args.speed)
+                        speed=args.speed, pitch=pitch)
     r = dataclasses.replace(r, kinematics={"measured": measured.to_dict()})
     record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set)}
     fit = (f", fitted to its time series: RMS residual {measured.fit_rms_deg:.3g} deg"
@@ -366,9 +394,21 @@ def cmd_fit_kinematics(args) -> int:
                                            "family_fit": family.vertical_force_ratio},
               "aero_power_W": {"series": series.mean["aero_power"],
                                "family_fit": family.mean["aero_power"]},
+              "preset_keys": _fit_preset_keys(fit),
               "species": ins.name, "source": ins.source, "set": _settings(args.set)}
     _emit(args, record, format_family_fit(measured, fit, series, family, ins))
     return EXIT_OK
+
+
+def _fit_preset_keys(fit) -> dict | None:
+    """The fit as a preset's keys ({"kinematics.KEY": value}, the preset's units, as --set
+    takes them), or None when the wings differ: a preset holds one wing's motion."""
+    from vifs_sym.kinematics import WING_PARAMS
+
+    left, right = fit.kinematics[:len(WING_PARAMS)], fit.kinematics[len(WING_PARAMS):]
+    if not np.allclose(left, right, rtol=0, atol=1e-9):
+        return None
+    return dict(fit.preset_keys())
 
 
 def format_family_fit(measured, fit, series, family, ins) -> str:
@@ -389,11 +429,11 @@ def format_family_fit(measured, fit, series, family, ins) -> str:
         f"on {ins.name} (stroke plane horizontal, {ins.kinematics.frequency:g} Hz): mean "
         f"vertical force / weight {series.vertical_force_ratio:.4g} with the measured series, "
         f"{family.vertical_force_ratio:.4g} with the family fit"]
-    left = fit.kinematics[:len(WING_PARAMS)]
-    if np.allclose(left, fit.kinematics[len(WING_PARAMS):], rtol=0, atol=1e-9):
+    keys = _fit_preset_keys(fit)
+    if keys is not None:
         lines += ["", "as a preset's [kinematics] keys (both wings):"]
         lines += [f"{key.partition('.')[2]} = " + (f'"{v}"' if isinstance(v, str) else f"{v:.6g}")
-                  for key, v in fit.preset_keys()]
+                  for key, v in keys.items()]
     else:
         lines += ["", "the wings differ: a preset's [kinematics] holds one wing's motion"]
     return "\n".join(lines)
@@ -1613,7 +1653,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "aerodynamic and actuator power, the aerodynamic hinge torques and the "
                     "actuator input torques; the mean vertical force over the weight; and "
                     "whether the peak actuator input and the peak aerodynamic stroke-hinge "
-                    "torque are inside the actuator's torque limit. Table units: mN, uN m, mW.")
+                    "torque are inside the actuator's torque limit. In a free stream (--speed, "
+                    "or a wind): its advance ratio and the mean force in the stream's axes; "
+                    "--body-pitch tilts the body, and the stroke plane with it, against the "
+                    "stream (forward flight as CFD and experiments pose it). Table units: mN, "
+                    "uN m, mW.")
     p.add_argument("--phases", default=256, metavar="N", type=_positive_int(
         2, MAX_FORCE_PHASES, "past a few thousand phases the means change at round-off only, "
                              "and each phase takes ~3.5 kB"),
@@ -1625,7 +1669,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "one (format: docs/kinematics.md), or a shipped set by name: "
                         "drosophila_fry2005 (Fry et al. 2005)")
     _speed_option(p, "of the free stream (default 0: hover); the table then gives the "
-                     "advance ratio J")
+                     "advance ratio J and the force in the stream's axes (thrust, side, lift)")
+    p.add_argument("--body-pitch", default=None, metavar="DEG", type=_number(
+        lambda x: abs(x) <= 90, "a body pitch in deg from -90 to 90 (+ nose down)"),
+        help="hold the body at this pitch (deg, + nose down, as every attitude in vifs) "
+             "instead of the hover attitude (pitched nose-up by body.stroke_plane_angle_deg, "
+             "stroke plane horizontal); the stroke plane is then tilted "
+             "DEG + body.stroke_plane_angle_deg forward of the horizontal free stream")
     p.set_defaults(func=cmd_forces)
 
     p = sub.add_parser(

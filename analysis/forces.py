@@ -1,11 +1,14 @@
 """Force, torque and power budgets: at hover over one wingbeat, and of a simulated run.
 
 `hover_forces(insect)` holds the body at rest at its hover attitude (pitched nose-up by the
-stroke-plane angle, so the stroke plane is horizontal; level for the blowfly MFI) in the preset's
-air (still unless environment.wind_m_s says otherwise), drives the wings with the preset's nominal
-kinematics and samples every model output at n equally spaced phases of one wingbeat
-(vifs_sym.averaging.phase_samples). The wingbeat mean is the rectangle rule over those phases,
-spectrally accurate for a periodic integrand; the peak is max |.| over the same samples.
+stroke-plane angle, so the stroke plane is horizontal; level for the blowfly MFI), or at a given
+pitch, in the preset's air (still unless environment.wind_m_s says otherwise) plus a free stream
+from ahead, drives the wings with the preset's nominal kinematics and samples every model output
+at n equally spaced phases of one wingbeat (vifs_sym.averaging.phase_samples). The wingbeat mean
+is the rectangle rule over those phases, spectrally accurate for a periodic integrand; the peak is
+max |.| over the same samples. The mean force is also given in the inertial frame and in the
+stream's axes (vifs_sym.forward.stream_axes: thrust, side, lift), with the advance ratio of the
+air's speed relative to the body, whatever poses it.
 
 `run_summary(result, insect)` condenses a Simulator run: wingbeat means of the first and last
 wingbeat (SimResult.beat_means) and where the body ended.
@@ -27,7 +30,8 @@ import numpy as np
 
 from vifs_sym import FlightModel, Insect
 from vifs_sym.averaging import phase_samples
-from vifs_sym.forward import advance_ratio, forward_flight
+from vifs_sym.body import stroke_to_body
+from vifs_sym.forward import advance_ratio, forward_flight, stream_axes
 from vifs_sym.frames import euler_to_rotation
 from vifs_sym.model import model_params
 
@@ -43,6 +47,7 @@ FORCE_OUTPUTS: tuple[tuple[str, str], ...] = (
     ("u_stroke_r", "N_m"), ("u_rotation_r", "N_m"),
 )
 UNIT_OF = dict(FORCE_OUTPUTS)
+STREAM_AXES = ("thrust", "side", "lift")  # the rows of vifs_sym.forward.stream_axes
 
 # SI unit key -> (display unit, factor from SI) for people
 DISPLAY_UNITS = {"N": ("mN", 1e3), "N_m": ("uN m", 1e6), "W": ("mW", 1e3)}
@@ -74,8 +79,20 @@ class HoverForces:
     pitch: float = 0.0  # rad, the hover attitude the body is held at (+ = nose down)
     vertical_force: float = float("nan")  # N, wingbeat-mean aerodynamic force, inertial z
     speed: float = 0.0  # m/s, the free stream from ahead (0: hover)
-    advance_ratio: float = 0.0  # J = U / (2 Phi f R), Phi the stroke's peak-to-peak angle
+    advance_ratio: float = 0.0  # J = U / (2 Phi f R), U the airspeed, Phi the stroke's range
     horizontal_force: float = float("nan")  # N, wingbeat-mean aerodynamic force, inertial x
+    # the air's velocity relative to the body (inertial, m/s): the preset's wind less --speed
+    air_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # N, wingbeat-mean aerodynamic force in the stream's axes: (thrust, side, lift)
+    stream_force: tuple[float, float, float] = (float("nan"),) * 3
+    # rad, the stroke plane's normal tilted towards the direction of flight from the stream's
+    # lift axis: the stroke plane's angle to the stream, + tilted forward (0 at hover attitude)
+    stroke_plane_tilt: float = 0.0
+
+    @property
+    def airspeed(self) -> float:
+        """The free stream's speed, m/s (the body is at rest: the air's speed past it)."""
+        return float(np.linalg.norm(self.air_velocity))
 
     @property
     def vertical_force_ratio(self) -> float:
@@ -111,6 +128,13 @@ class HoverForces:
             "speed_m_s": float(self.speed),
             "advance_ratio": float(self.advance_ratio),
             "horizontal_force_mean_N": float(self.horizontal_force),
+            "airspeed_m_s": self.airspeed,
+            **{f"air_velocity_{a}_m_s": float(v)
+               for a, v in zip("xyz", self.air_velocity, strict=True)},
+            "stroke_plane_tilt_deg": math.degrees(self.stroke_plane_tilt),
+            **{f"stream_{axis}_mean_N": float(f)
+               for axis, f in zip(STREAM_AXES, self.stream_force, strict=True)},
+            "stream_lift_to_weight": float(self.stream_force[2] / self.weight),
             "torque_limit_N_m": float(self.torque_limit),
             "peak_actuator_input_N_m": float(self.peak_actuator_input),
             "peak_aero_stroke_torque_N_m": float(self.peak_aero_stroke_torque),
@@ -125,14 +149,18 @@ class HoverForces:
 
 
 def hover_forces(insect: Insect, n_phases: int = 256, model: FlightModel | None = None,
-                 u=None, speed: float = 0.0) -> HoverForces:
+                 u=None, speed: float = 0.0, pitch: float | None = None) -> HoverForces:
     """Forces at hover over one wingbeat, by quadrature over n_phases phases.
 
     model: a prescribed-drive FlightModel of `insect` to reuse (built if None); u: its input
     (default the preset's nominal kinematics); speed: a free stream of that many m/s from
-    ahead (the body held at the hover attitude), whose advance ratio the result gives."""
+    ahead (horizontal, added to the preset's wind); pitch: the body's pitch (rad, + nose
+    down; None: the hover attitude, -body.stroke_plane_angle), so that the stroke plane is
+    tilted pitch + stroke_plane_angle forward of the horizontal."""
     if int(n_phases) != n_phases or n_phases < 2:
         raise ValueError(f"--phases = {n_phases}; expected an integer >= 2")
+    if pitch is not None and not (math.isfinite(pitch) and abs(pitch) <= math.pi / 2):
+        raise ValueError(f"pitch = {pitch!r} rad; expected a number from -pi/2 to pi/2")
     n_phases = int(n_phases)
     if model is None:
         model = FlightModel(insect, drive="prescribed")
@@ -142,21 +170,29 @@ def hover_forces(insect: Insect, n_phases: int = 256, model: FlightModel | None 
     x = model.x0.copy()
     # the hover attitude: pitched nose-up by the stroke-plane angle, so the stroke plane is
     # horizontal (level for the MFI, whose stroke plane is parallel to its body)
-    x[model.state.index("pitch")] = -insect.body.stroke_plane_angle
-    p = model_params(forward_flight(insect, speed), model.environment)
+    x[model.state.index("pitch")] = -insect.body.stroke_plane_angle if pitch is None else pitch
+    flown = forward_flight(insect, speed)
+    p = model_params(flown, model.environment)
     _, y = phase_samples(model, x, u, p, n_phases)
     idx = {n: model.output.index(n) for n, _ in FORCE_OUTPUTS}
     mean = {n: float(y[:, i].mean()) for n, i in idx.items()}
     peak = {n: float(np.abs(y[:, i]).max()) for n, i in idx.items()}
-    R = np.array(euler_to_rotation(*model.state.get(x, "attitude")))
-    f_body = np.array([mean["force_x"], mean["force_y"], mean["force_z"]])
+    attitude = [float(a) for a in model.state.get(x, "attitude")]
+    R, yaw = rotation_matrix(*attitude), attitude[2]
+    f = R @ np.array([mean["force_x"], mean["force_y"], mean["force_z"]])  # inertial
+    air = np.array(flown.environment.wind, dtype=float)  # past the body at rest
+    axes = stream_axes(air, heading=yaw)
+    normal = axes @ R @ np.array(ca.DM(stroke_to_body(insect.body.stroke_plane_angle)))[:, 2]
     return HoverForces(
         species=insect.name, frequency=insect.kinematics.frequency, n_phases=n_phases,
         weight=insect.weight, torque_limit=insect.actuator.torque_limit, mean=mean, peak=peak,
-        kinematics=insect.to_dict()["kinematics"], pitch=float(model.state.get(x, "pitch")),
-        vertical_force=float((R @ f_body)[2]), horizontal_force=float((R @ f_body)[0]),
-        speed=float(speed),
-        advance_ratio=advance_ratio(insect, speed, stroke_amplitude(y, model.output)),
+        kinematics=insect.to_dict()["kinematics"], pitch=attitude[1],
+        vertical_force=float(f[2]), horizontal_force=float(f[0]), speed=float(speed),
+        advance_ratio=advance_ratio(insect, float(np.linalg.norm(air)),
+                                    stroke_amplitude(y, model.output)),
+        air_velocity=tuple(float(v) for v in air),
+        stream_force=tuple(float(v) for v in axes @ f),
+        stroke_plane_tilt=math.atan2(normal[0], normal[2]),
     )
 
 

@@ -299,6 +299,7 @@ NUMBER_OPTIONS = [
     ("montecarlo", "--start-spread"), ("montecarlo", "--mismatch-spread"),
     ("forces", "--speed"), ("trim", "--speed"), ("power-curve", "--speeds"),
     ("power-curve", "--phases"), ("fit-kinematics", "--phases"), ("stability", "--speed"),
+    ("forces", "--body-pitch"),
 ]
 _KEYED = {"--start": ["roll", "pitch", "x", "vz", "wx", "nope"],
           "--gust": ["speed", "start", "duration", "direction"],

@@ -930,6 +930,8 @@ def _progress(args, what: str, unit: str = "beat") -> ProgressBar | None:
 
 
 def cmd_fly(args) -> int:
+    from vifs_sym.cache import memo_status
+
     from .closed_loop import Scenario
     from .flight_report import (
         commands_figure,
@@ -989,7 +991,8 @@ def cmd_fly(args) -> int:
     else:  # the QP is solved from Python between the compiled wingbeats
         with closing(_progress(args, "flying")) as bar:
             r = loop.fly(progress=bar)
-    record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set)}
+    record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set),
+              "design_memo": memo_status("design")}  # loaded, written or not kept: why
     text = format_flight(r)
     if out is not None:
         lg = r.log

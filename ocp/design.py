@@ -198,7 +198,8 @@ def design_model(insect: vs.Insect, sensors=(), kind: str = "wingbeat",
     args = (insect, tuple(sensors), steps_per_beat, height, torque_phases, environment,
             settle_beats)
     exact = memoized("design", args, lambda: _exact_design(*args),
-                     sources=(Path(__file__).parent, Path(vs.__file__).parent))
+                     sources=(Path(__file__).parent, Path(vs.__file__).parent),
+                     expected=DesignModel)
     return exact if kind == "wingbeat" else averaged_design(exact)
 
 

@@ -12,6 +12,7 @@ leaving no temporary file in the cache or beside the outputs.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -56,6 +57,7 @@ def private(tmp_path, monkeypatch):
     monkeypatch.setattr(cache, "_warned", set())
     monkeypatch.setattr(cache, "_warned_no_compiler", False)
     monkeypatch.setattr(cache, "_process_dir", None)
+    monkeypatch.setattr(cache, "_memo_status", {})
     (tmp_path / "tmp").mkdir(mode=0o700)
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
     return d
@@ -469,7 +471,80 @@ def test_an_altered_memo_is_not_loaded_but_made_again(private, tmp_path):
     assert any("not loading the cached memo" in str(x.message) for x in w)
 
 
-def test_an_unpicklable_result_is_returned_not_kept(private, tmp_path):
-    out = cache.memoized("vifs_test_memo", "r", lambda: (lambda: 3))
-    assert out() == 3
+def test_an_unpicklable_result_is_returned_not_kept_and_says_so_once(private, tmp_path):
+    """A result that does not pickle (here a local closure, what the design once held) is
+    returned, not kept: one warning naming the memo and the reason for the process however
+    often it is made, and memo_status says so (the JSON of vifs fly carries it)."""
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        for _ in range(2):
+            out = cache.memoized("vifs_test_memo", "r", lambda: (lambda: 3))
+            assert out() == 3
     assert not list((tmp_path / "cache").glob("vifs_test_memo-*"))
+    (warning,) = [str(x.message) for x in w]
+    assert "vifs_test_memo memo is not kept" in warning and "pickle" in warning
+    status = cache.memo_status("vifs_test_memo")
+    assert status.startswith("not kept: ") and "pickle" in status
+
+
+def test_a_memo_of_the_wrong_type_is_made_again(private, tmp_path):
+    """A memo that verifies but holds another type than the caller expects (another version's
+    result under the same key, a planted one with its digest) is not returned: one warning,
+    made again, and the right one kept."""
+    cache.memoized("vifs_test_memo", "t", lambda: [1, 2, 3])
+    with pytest.warns(RuntimeWarning, match="it holds a list, expected a dict"):
+        out = cache.memoized("vifs_test_memo", "t", lambda: {"a": 1}, expected=dict)
+    assert out == {"a": 1} and cache.memo_status("vifs_test_memo") == "written"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert cache.memoized("vifs_test_memo", "t", _never_called, expected=dict) == {"a": 1}
+    assert cache.memo_status("vifs_test_memo") == "loaded"
+
+
+def _never_called():
+    raise AssertionError("made again: the memo was not loaded")
+
+
+# --- the loop's design ------------------------------------------------------------------------
+
+
+def test_the_fly_loops_design_is_written_once_then_loaded(private, monkeypatch):
+    """The design of `vifs fly`'s loop (the default vehicle, its onboard sensors) in an empty
+    cache is made and written; the next design of the same loop loads it, making nothing.
+    Fails where the design does not pickle (a local closure in the model did that, and the
+    memo was silently never written)."""
+    from analysis.closed_loop import ONBOARD_SENSORS, make_sensors
+    from ocp import design
+    from vifs_sym import Insect
+
+    made = []
+    real = design._exact_design
+    monkeypatch.setattr(design, "_exact_design", lambda *a: made.append(a) or real(*a))
+    insect = Insect.load(cli.DEFAULT_SPECIES)
+    first = design.design_model(insect, make_sensors(ONBOARD_SENSORS))
+    assert cache.memo_status("design") == "written" and len(made) == 1
+    (memo,) = private.glob("design-*.pkl")
+    assert cache.verified(memo)
+    second = design.design_model(insect, make_sensors(ONBOARD_SENSORS))
+    assert cache.memo_status("design") == "loaded" and len(made) == 1
+    assert second.states == first.states and second.measured == first.measured
+    for name in ("Phi", "Gamma", "C", "D", "y0", "x_orbit"):
+        np.testing.assert_array_equal(getattr(second, name), getattr(first, name))
+
+
+def test_a_second_vifs_fly_loads_the_design_and_says_so(capsys, monkeypatch):
+    """Two `vifs fly --json` runs (in the user's cache, where the libraries are): the second
+    loads the design memo, makes no design, and its JSON says "design_memo": "loaded"."""
+    from ocp import design
+
+    made = []
+    real = design._exact_design
+    monkeypatch.setattr(design, "_exact_design", lambda *a: made.append(a) or real(*a))
+    records = []
+    for _ in range(2):
+        code = cli.main(["fly", "--duration", "0.02", "--json"])
+        out, err = capsys.readouterr()
+        assert code == 0, err
+        records.append(json.loads(out))
+    assert records[0]["design_memo"] in ("written", "loaded")
+    assert records[1]["design_memo"] == "loaded" and len(made) <= 1

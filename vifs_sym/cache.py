@@ -321,14 +321,38 @@ def _source_digest(directories: tuple[str, ...]) -> str:
     return h.hexdigest()
 
 
-def memoized(name: str, parts, make, sources=()):
+# How the last memoized(name) of this process went, by name: "loaded", "written" or
+# "not kept: <reason>" (memo_status).
+_memo_status: dict[str, str] = {}
+
+
+def memo_status(name: str) -> str | None:
+    """How this process's last memoized(name) went: "loaded" (from the cache), "written" (made
+    and kept), "not kept: <reason>" (made, and made again by every later process), or None
+    (no such memo asked for). For a command's JSON record."""
+    return _memo_status.get(name)
+
+
+def _not_kept(name: str, why: str) -> None:
+    _memo_status[name] = f"not kept: {why}"
+    _warn_once(f"vifs_sym: the {name} memo is not kept ({why}); it is made again in every "
+               "process")
+
+
+def _why(e: BaseException) -> str:
+    return f"{type(e).__name__}: {' '.join(str(e).split())}"[:200]
+
+
+def memoized(name: str, parts, make, sources=(), expected: type | None = None):
     """make()'s result, made once per key and kept in the cache directory as a pickle. The key
     is the sha256 of `parts` pickled (the inputs: anything picklable), the Python sources under
     the `sources` directories (the code that computes it) and the versions of CasADi and NumPy.
     A pickle runs code as it loads, as a library does, so a memo is written and checked as the
     libraries are (module docstring): private, its digest beside it, loaded only if it is the
-    file this user wrote; anything else (no private directory, a file that fails the check or
-    does not unpickle, a result that does not pickle) recomputes, never fails."""
+    file this user wrote and (`expected`) of the expected type. Anything else (no private
+    directory, a file that fails the check, does not unpickle or is of another type, a result
+    that does not pickle) recomputes, never fails, and says so once: a warning, and
+    memo_status(name)."""
     import pickle
 
     import numpy as np
@@ -339,30 +363,41 @@ def memoized(name: str, parts, make, sources=()):
                              + f"{ca.__version__} {np.__version__} {_FORMAT}".encode()
                              ).hexdigest()[:24]
         path = cache_dir() / f"{name}-{key}.pkl"
-    except (OSError, pickle.PicklingError, TypeError, AttributeError):
+    except Exception as e:  # noqa: BLE001 - unpicklable inputs, no private directory
+        _not_kept(name, f"no key or directory for it: {_why(e)}")
         return make()
     if verified(path, what="memo"):
-        data = _read_private(path)
         try:
-            return pickle.loads(data)
-        except Exception:  # noqa: BLE001 - an unreadable memo is only a slower start
-            pass
+            out = pickle.loads(_read_private(path))
+        except Exception as e:  # noqa: BLE001 - an unreadable memo is only a slower start
+            _warn_once(f"vifs_sym: not loading the cached memo {path}: it does not unpickle "
+                       f"({_why(e)}); making it again")
+        else:
+            if expected is None or isinstance(out, expected):
+                _memo_status[name] = "loaded"
+                return out
+            _warn_once(f"vifs_sym: not loading the cached memo {path}: it holds a "
+                       f"{type(out).__name__}, expected a {expected.__name__}; making it again")
     out = make()
-    tmp = None
     try:
-        data = pickle.dumps(out)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", suffix=".tmp", dir=path.parent))
+        _write_memo(path, pickle.dumps(out))
+    except Exception as e:  # noqa: BLE001 - a result that does not pickle, a full disk
+        _not_kept(name, _why(e))
+    else:
+        _memo_status[name] = "written"
+    return out
+
+
+def _write_memo(path: Path, data: bytes) -> None:
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", suffix=".tmp", dir=path.parent))
+    try:
         made = tmp / "memo"
         fd = os.open(made, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         _record_and_place(made, path, tmp)
-    except (OSError, pickle.PicklingError, TypeError, AttributeError):
-        pass  # a memo that cannot be kept is made again next time
     finally:
-        if tmp is not None:
-            _remove_tree(tmp)
-    return out
+        _remove_tree(tmp)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -34,6 +34,8 @@ Rates come from exact symbolic differentiation in tau; d/dt = f d/dtau.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 import numpy as np
 
@@ -87,15 +89,29 @@ def deviation_harmonic_of(ins) -> int:
     return DEVIATION_PATHS[ins.kinematics.deviation_path]
 
 
-def family_motion(deviation_harmonic: int = 2):
+@dataclass(frozen=True)
+class FamilyMotion:
     """The wing motion of the family, (t, frequency, k) -> (q, q_dot, q_ddot) of one wing with
-    q = (stroke, rotation, deviation) and k its ten parameters; N = deviation_harmonic."""
-    function = WING_MOTIONS[deviation_harmonic]
+    q = (stroke, rotation, deviation) and k its ten parameters; N = deviation_harmonic.
+    A module-level class holding only N (its Function is looked up by it), not a closure: a
+    model holding it pickles, so a design holding a model can be memoised
+    (vifs_sym.cache.memoized)."""
 
-    def motion(t, frequency, k):
-        q, dq, ddq = function(frequency * t, k)
+    deviation_harmonic: int = 2
+
+    def __post_init__(self):
+        if self.deviation_harmonic not in WING_MOTIONS:
+            raise ValueError(f"deviation_harmonic = {self.deviation_harmonic!r}; expected one "
+                             f"of {sorted(WING_MOTIONS)}")
+
+    def __call__(self, t, frequency, k):
+        q, dq, ddq = WING_MOTIONS[self.deviation_harmonic](frequency * t, k)
         return q, frequency * dq, frequency**2 * ddq
-    return motion
+
+
+def family_motion(deviation_harmonic: int = 2) -> FamilyMotion:
+    """The family's wing motion with deviation harmonic N (FamilyMotion)."""
+    return FamilyMotion(deviation_harmonic)
 
 
 wing_motion = family_motion()

@@ -505,6 +505,63 @@ def _never_called():
     raise AssertionError("made again: the memo was not loaded")
 
 
+# --- a FIFO or a directory where a library, a memo or a digest should be ----------------------
+
+
+@pytest.fixture
+def no_fifo_opened(monkeypatch):
+    """os.open of a FIFO fails the test at once (it would wait for a writer forever)."""
+    real = os.open
+
+    def guarded(path, *args, **kwargs):
+        st = os.stat(path) if os.path.exists(path) else None  # stat of a FIFO never blocks
+        assert st is None or not stat.S_ISFIFO(st.st_mode), f"a FIFO was opened: {path}"
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(os, "open", guarded)
+
+
+def _plant(path: Path, kind: str) -> None:
+    path.unlink()
+    if kind == "fifo":
+        os.mkfifo(path, 0o600)
+    else:
+        path.mkdir(mode=0o700)
+        (path / "inside").write_text("x")
+
+
+@pytest.mark.parametrize("kind", ["fifo", "directory"])
+@pytest.mark.parametrize("where", ["library", "digest"])
+def test_a_fifo_or_directory_for_a_library_is_rebuilt(private, no_fifo_opened, kind, where):
+    """A FIFO or a directory at a library's name or its digest's: never opened (a FIFO's open
+    blocks forever), one warning, the library rebuilt under its own name and loaded."""
+    cache.compile_function(_cube())
+    (lib,) = _libraries(private)
+    side = lib.with_name(lib.name + ".sha256")
+    _plant(lib if where == "library" else side, kind)
+    with pytest.warns(RuntimeWarning, match="not loading the cached library.*not a regular"):
+        f = cache.compile_function(_cube())
+    assert _compiled(f) and np.allclose(np.array(f([1, 2, 3])).ravel(), [2, 9, 28])
+    assert stat.S_ISREG(os.lstat(lib).st_mode) and stat.S_ISREG(os.lstat(side).st_mode)
+    assert cache.verified(lib)
+    assert sorted(p.name for p in private.iterdir()) == [lib.name, side.name]
+
+
+@pytest.mark.parametrize("kind", ["fifo", "directory"])
+@pytest.mark.parametrize("where", ["memo", "digest"])
+def test_a_fifo_or_directory_for_a_memo_is_made_again(private, no_fifo_opened, kind, where):
+    calls = []
+    _memo(private, "f", calls=calls)
+    (memo,) = private.glob("vifs_test_memo-*.pkl")
+    _plant(memo if where == "memo" else memo.with_name(memo.name + ".sha256"), kind)
+    with pytest.warns(RuntimeWarning, match="not loading the cached memo.*not a regular"):
+        out, _ = _memo(private, "f", calls=calls)
+    assert len(calls) == 2 and out["parts"] == "f"
+    assert cache.memo_status("vifs_test_memo") == "written" and cache.verified(memo)
+    _memo(private, "f", calls=calls)
+    assert len(calls) == 2 and cache.memo_status("vifs_test_memo") == "loaded"
+
+
 # --- the loop's design ------------------------------------------------------------------------
 
 

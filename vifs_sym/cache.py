@@ -169,9 +169,14 @@ def _sidecar(library: Path) -> Path:
 def _read_private(path: Path, limit: int = -1) -> bytes | None:
     """The content of `path` (at most `limit` bytes) if it is a regular file owned by this
     user and not writable by group or others, checked on the open file (opened without
-    following a symlink, so what is checked is what is read); None otherwise."""
-    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    following a symlink, so what is checked is what is read); None otherwise. Nothing but a
+    regular file is opened (a FIFO's open would wait for a writer, forever): lstat first, and
+    O_NONBLOCK for one swapped in between, which then fails the check on the open file."""
+    flags = (os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOFOLLOW", 0)
+             | getattr(os, "O_CLOEXEC", 0))
     try:
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            return None
         fd = os.open(path, flags)
     except OSError:
         return None
@@ -186,6 +191,16 @@ def _private_file_digest(path: Path) -> str | None:
     """sha256 of a private regular file of this user (_read_private); None otherwise."""
     data = _read_private(path)  # a library is at most a few MB
     return None if data is None else hashlib.sha256(data).hexdigest()
+
+
+def _is_regular(path: Path) -> bool:
+    """A regular file (not a symlink) or nothing there."""
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode)
+    except FileNotFoundError:
+        return True
+    except OSError:
+        return False
 
 
 def _recorded_digest(library: Path) -> str | None:
@@ -210,7 +225,9 @@ def verified(library: Path, what: str = "library") -> bool:
     actual = _private_file_digest(library)
     if recorded is not None and actual == recorded:
         return True
-    if recorded is None:
+    if not all(_is_regular(p) for p in (library, _sidecar(library))):
+        why = "it or its digest record is not a regular file (a FIFO, a directory, a symlink)"
+    elif recorded is None:
         why = "no digest was recorded for it (it was not compiled here)"
     elif actual is None:
         why = "it is not a private regular file of this user"
@@ -301,8 +318,21 @@ def _record_and_place(made: Path, target: Path, tmp: Path) -> None:
         os.fsync(f.fileno())
     with open(made, "rb") as f:
         os.fsync(f.fileno())
+    for final in (_sidecar(target), target):  # a directory there cannot be renamed over
+        _displace_directory(final, tmp)
     os.replace(record, _sidecar(target))
     os.replace(made, target)
+
+
+def _displace_directory(path: Path, tmp: Path) -> None:
+    """Move a directory standing at `path` (in the private cache: only this user can have put
+    it there) into the build directory `tmp`, removed with it; rename replaces anything
+    else (a FIFO, a symlink) itself."""
+    try:
+        if stat.S_ISDIR(os.lstat(path).st_mode):
+            os.replace(path, tempfile.mkdtemp(prefix="displaced-", dir=tmp))
+    except FileNotFoundError:
+        pass
 
 
 # ----------------------------------------------------------------------------------------------

@@ -7,7 +7,10 @@ that verifies but fails to load is rebuilt once, then the virtual machine takes 
 directory writable by group or others, or below such a directory, is refused with one warning
 and a private fallback; under umask 000 the cache is still private; an empty VIFS_CACHE_DIR is
 unset; SIGTERM (and SIGHUP) stop a command like Ctrl-C, killing a compile in progress and
-leaving no temporary file in the cache or beside the outputs.
+leaving no temporary file in the cache or beside the outputs, and a compile whose process is
+killed outright leaves no compiler running and no build directory; a FIFO or a directory in a
+library's, a memo's or a digest's place is rebuilt, never opened; a memo is written, loaded (the
+loop design of vifs fly among them), or says once why it is not kept.
 """
 
 from __future__ import annotations
@@ -352,10 +355,34 @@ def _slow_compiler(tmp_path: Path) -> tuple[Path, Path]:
     return cc, pidfile
 
 
-def test_sigterm_during_a_compile_leaves_no_temporary_files(tmp_path):
-    """`vifs simulate --out` with an empty cache, stopped by SIGTERM while it compiles: exit
-    143 with one line, the compiler killed, no temporary directory in the cache and nothing in
-    the output directory."""
+def _gone(pid: int) -> bool:
+    """No process `pid` runs (a zombie waiting for a reaper does not run)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+def _started(pidfile: Path, proc: subprocess.Popen) -> int:
+    """The slow compiler's pid, once it runs (the process compiling must not end before)."""
+    deadline = time.monotonic() + 120
+    while not pidfile.exists() or not pidfile.read_text().strip():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the compile never started"
+        time.sleep(0.02)
+    return int(pidfile.read_text())
+
+
+@pytest.mark.parametrize("name, code, line", [
+    ("SIGTERM", 143, "vifs: terminated (SIGTERM)"), ("SIGINT", 130, "vifs: interrupted")])
+def test_a_signal_during_a_compile_leaves_no_temporary_files(tmp_path, name, code, line):
+    """`vifs simulate --out` with an empty cache, stopped by SIGTERM or SIGINT while it
+    compiles: exit 143 or 130 with one line, the compiler killed, no temporary directory in
+    the cache and nothing in the output directory."""
     cc, pidfile = _slow_compiler(tmp_path)
     cache_d, out = tmp_path / "cache", tmp_path / "out"
     env = {**os.environ, cache.ENV: str(cache_d), "CC": str(cc), "MPLBACKEND": "Agg"}
@@ -363,22 +390,51 @@ def test_sigterm_during_a_compile_leaves_no_temporary_files(tmp_path):
                              "--out", str(out)], cwd=REPO, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 120
-        while not pidfile.exists() or not pidfile.read_text().strip():
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "the compile never started"
-            time.sleep(0.02)
+        compiler = _started(pidfile, proc)
         assert [p.name for p in cache_d.iterdir() if p.name.endswith(".tmp")]  # compiling
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(getattr(signal, name))
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    assert proc.returncode == 143, stderr
-    assert stderr.strip().splitlines()[-1] == "vifs: terminated (SIGTERM)"
-    with pytest.raises(ProcessLookupError):  # the compiler (its whole group) was killed
-        os.kill(int(pidfile.read_text()), 0)
+    assert proc.returncode == code, stderr
+    assert stderr.strip().splitlines()[-1] == line
+    assert _gone(compiler)  # the compiler (its whole group) was killed
     assert list(cache_d.iterdir()) == []
     assert not out.exists() or list(out.iterdir()) == []
+
+
+_COMPILE_IN_A_THREAD = """
+import threading
+import casadi as ca
+from vifs_sym import cache
+x = ca.SX.sym("x", 3)
+# as a study's worker compiles: in a thread of a process its parent may kill at any time
+threading.Thread(target=cache.compile_function,
+                 args=(ca.Function("vifs_test_cube", [x], [x**3 + 1]),)).run()
+"""
+
+
+def test_a_compile_whose_process_is_killed_leaves_no_compiler_and_no_build_directory(tmp_path):
+    """The process compiling is killed by SIGKILL (as a study's parent kills a worker: nothing
+    of it runs after): its compiler's supervisor kills the compiler's group and removes the
+    build directory. Before, the compiler ran on and the directory stayed for an hour."""
+    cc, pidfile = _slow_compiler(tmp_path)
+    cache_d = tmp_path / "cache"
+    env = {**os.environ, cache.ENV: str(cache_d), "CC": str(cc)}
+    proc = subprocess.Popen([sys.executable, "-c", _COMPILE_IN_A_THREAD], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        compiler = _started(pidfile, proc)
+        assert [p.name for p in cache_d.iterdir() if p.name.endswith(".tmp")]  # compiling
+        proc.kill()
+        proc.communicate(timeout=60)
+        deadline = time.monotonic() + 30  # the supervisor looks for its parent 20 times a s
+        while (not _gone(compiler) or list(cache_d.iterdir())) and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        proc.kill()
+    assert _gone(compiler), "the compiler outlived the process that started it"
+    assert list(cache_d.iterdir()) == []
 
 
 _KILLED_MID_WRITE = """

@@ -18,9 +18,15 @@ this process's user compiled:
 - A library is compiled in a private temporary directory inside the cache (its source, the
   compiler's own temporary files and its output), made 0700, then its sha256 is written beside
   it (`NAME.so.sha256`, 0600, in `sha256sum` format), and both are renamed into place: a
-  half-written library never has the final name. An interrupt (KeyboardInterrupt, or SIGTERM as
-  the CLI raises it) kills the compiler's process group and removes the directory; one that only
-  a killed process could leave is removed by a later compile once it is an hour old.
+  half-written library never has the final name. The compiler runs under a supervisor process
+  in a session of its own: an interrupt (KeyboardInterrupt, or SIGTERM as the CLI raises it)
+  kills the compiler's process group and removes the directory, and where the process that
+  started the compile dies without a word (a study's worker killed by its parent) the
+  supervisor kills the group and removes the directory itself. One that only a power cut could
+  leave is removed by a later compile once it is an hour old.
+- Nothing at a library's, a digest's or a memo's name is opened unless it is a regular file (a
+  FIFO would block the open forever); anything else there (a FIFO, a directory) is not
+  verified, warned about once and replaced by the rebuilt file.
 - Before the library is loaded, the recorded digest is checked against the file (both regular
   files owned by the user, not writable by group or others): a truncated, replaced or planted
   library is never loaded (dlopen of a truncated one is a SIGBUS), it is rebuilt. A library that
@@ -38,9 +44,9 @@ import functools
 import hashlib
 import os
 import shutil
-import signal
 import stat
 import subprocess
+import sys
 import tempfile
 import time
 import warnings
@@ -237,21 +243,75 @@ def verified(library: Path, what: str = "library") -> bool:
     return False
 
 
+# The compiler's supervisor, a Python process of its own (argv: the pid that started it, the
+# build directory, the command). It runs the compiler in a process group of its own and kills
+# that group (cc1, as, ld too) when told to (SIGTERM) or when the process that started it is
+# gone however it died (a study's worker killed by its parent, SIGKILL included: nothing of
+# that process runs then), removing the build directory in that case, which nobody else would.
+_SUPERVISOR = r"""
+import os, shutil, signal, sys, time
+parent, build, command = int(sys.argv[1]), sys.argv[2], sys.argv[3:]
+child = None
+def stop(*_):
+    if child is not None:
+        try:
+            os.killpg(child, signal.SIGKILL)
+        except OSError:
+            pass
+        os.waitpid(child, 0)
+    os._exit(128 + signal.SIGTERM)
+signal.signal(signal.SIGTERM, stop)
+signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})  # no stop() before the group exists
+child = os.fork()
+if child == 0:
+    os.setpgid(0, 0)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
+    try:
+        os.execvp(command[0], command)
+    except OSError as e:
+        os.write(2, f"{command[0]}: {e.strerror}\n".encode())
+    os._exit(127)
+try:
+    os.setpgid(child, child)
+except OSError:  # the child has exec'd: it set its group itself first
+    pass
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
+while True:
+    pid, status = os.waitpid(child, os.WNOHANG)
+    if pid:
+        code = os.waitstatus_to_exitcode(status)
+        os._exit(code if code >= 0 else 128 - code)
+    if os.getppid() != parent:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+        os.killpg(child, signal.SIGKILL)
+        os.waitpid(child, 0)
+        for _ in range(5):
+            shutil.rmtree(build, ignore_errors=True)
+            if not os.path.lexists(build):
+                break
+            time.sleep(0.02)
+        os._exit(1)
+    time.sleep(0.05)
+"""
+
+
 def _run_compiler(command: list[str], cwd: Path) -> None:
-    """Run the compiler in its own process group with its temporary files in `cwd`; on any
-    exception (KeyboardInterrupt included) kill the whole group (cc1, as, ld too) first, so
-    nothing keeps writing after the caller removes `cwd`."""
+    """Run the compiler under its supervisor (_SUPERVISOR) in a session of its own, with its
+    temporary files in `cwd`. On any exception here (KeyboardInterrupt, the CLI's Terminated)
+    the supervisor is told to kill the compiler's group and waited for, so nothing keeps
+    writing after the caller removes `cwd`; where this process dies without a word, the
+    supervisor kills the group and removes `cwd` itself."""
     env = {**os.environ, "TMPDIR": str(cwd), "TMP": str(cwd), "TEMP": str(cwd)}
-    proc = subprocess.Popen(command, cwd=cwd, env=env, stdin=subprocess.DEVNULL,
+    supervised = [sys.executable, "-I", "-S", "-c", _SUPERVISOR, str(os.getpid()), str(cwd),
+                  *command]
+    proc = subprocess.Popen(supervised, cwd=cwd, env=env, stdin=subprocess.DEVNULL,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             errors="replace", start_new_session=True)
     try:
         out, err = proc.communicate()
     except BaseException:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except OSError:
-            pass
+        proc.terminate()
         proc.wait()
         raise
     if proc.returncode:

@@ -252,13 +252,18 @@ _SUPERVISOR = r"""
 import os, shutil, signal, sys, time
 parent, build, command = int(sys.argv[1]), sys.argv[2], sys.argv[3:]
 child = None
+def kill_group():
+    try:
+        os.killpg(child, signal.SIGKILL)
+    except OSError:  # the group has ended
+        pass
+    try:
+        os.waitpid(child, 0)
+    except ChildProcessError:  # reaped already
+        pass
 def stop(*_):
     if child is not None:
-        try:
-            os.killpg(child, signal.SIGKILL)
-        except OSError:
-            pass
-        os.waitpid(child, 0)
+        kill_group()
     os._exit(128 + signal.SIGTERM)
 signal.signal(signal.SIGTERM, stop)
 signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})  # no stop() before the group exists
@@ -284,8 +289,7 @@ while True:
         os._exit(code if code >= 0 else 128 - code)
     if os.getppid() != parent:
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
-        os.killpg(child, signal.SIGKILL)
-        os.waitpid(child, 0)
+        kill_group()
         for _ in range(5):
             shutil.rmtree(build, ignore_errors=True)
             if not os.path.lexists(build):

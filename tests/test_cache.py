@@ -7,11 +7,15 @@ that verifies but fails to load is rebuilt once, then the virtual machine takes 
 directory writable by group or others, or below such a directory, is refused with one warning
 and a private fallback; under umask 000 the cache is still private; an empty VIFS_CACHE_DIR is
 unset; SIGTERM (and SIGHUP) stop a command like Ctrl-C, killing a compile in progress and
-leaving no temporary file in the cache or beside the outputs.
+leaving no temporary file in the cache or beside the outputs, and a compile whose process is
+killed outright leaves no compiler running and no build directory; a FIFO or a directory in a
+library's, a memo's or a digest's place is rebuilt, never opened; a memo is written, loaded (the
+loop design of vifs fly among them), or says once why it is not kept.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -56,6 +60,7 @@ def private(tmp_path, monkeypatch):
     monkeypatch.setattr(cache, "_warned", set())
     monkeypatch.setattr(cache, "_warned_no_compiler", False)
     monkeypatch.setattr(cache, "_process_dir", None)
+    monkeypatch.setattr(cache, "_memo_status", {})
     (tmp_path / "tmp").mkdir(mode=0o700)
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
     return d
@@ -350,10 +355,34 @@ def _slow_compiler(tmp_path: Path) -> tuple[Path, Path]:
     return cc, pidfile
 
 
-def test_sigterm_during_a_compile_leaves_no_temporary_files(tmp_path):
-    """`vifs simulate --out` with an empty cache, stopped by SIGTERM while it compiles: exit
-    143 with one line, the compiler killed, no temporary directory in the cache and nothing in
-    the output directory."""
+def _gone(pid: int) -> bool:
+    """No process `pid` runs (a zombie waiting for a reaper does not run)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+def _started(pidfile: Path, proc: subprocess.Popen) -> int:
+    """The slow compiler's pid, once it runs (the process compiling must not end before)."""
+    deadline = time.monotonic() + 120
+    while not pidfile.exists() or not pidfile.read_text().strip():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the compile never started"
+        time.sleep(0.02)
+    return int(pidfile.read_text())
+
+
+@pytest.mark.parametrize("name, code, line", [
+    ("SIGTERM", 143, "vifs: terminated (SIGTERM)"), ("SIGINT", 130, "vifs: interrupted")])
+def test_a_signal_during_a_compile_leaves_no_temporary_files(tmp_path, name, code, line):
+    """`vifs simulate --out` with an empty cache, stopped by SIGTERM or SIGINT while it
+    compiles: exit 143 or 130 with one line, the compiler killed, no temporary directory in
+    the cache and nothing in the output directory."""
     cc, pidfile = _slow_compiler(tmp_path)
     cache_d, out = tmp_path / "cache", tmp_path / "out"
     env = {**os.environ, cache.ENV: str(cache_d), "CC": str(cc), "MPLBACKEND": "Agg"}
@@ -361,22 +390,51 @@ def test_sigterm_during_a_compile_leaves_no_temporary_files(tmp_path):
                              "--out", str(out)], cwd=REPO, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 120
-        while not pidfile.exists() or not pidfile.read_text().strip():
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "the compile never started"
-            time.sleep(0.02)
+        compiler = _started(pidfile, proc)
         assert [p.name for p in cache_d.iterdir() if p.name.endswith(".tmp")]  # compiling
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(getattr(signal, name))
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    assert proc.returncode == 143, stderr
-    assert stderr.strip().splitlines()[-1] == "vifs: terminated (SIGTERM)"
-    with pytest.raises(ProcessLookupError):  # the compiler (its whole group) was killed
-        os.kill(int(pidfile.read_text()), 0)
+    assert proc.returncode == code, stderr
+    assert stderr.strip().splitlines()[-1] == line
+    assert _gone(compiler)  # the compiler (its whole group) was killed
     assert list(cache_d.iterdir()) == []
     assert not out.exists() or list(out.iterdir()) == []
+
+
+_COMPILE_IN_A_THREAD = """
+import threading
+import casadi as ca
+from vifs_sym import cache
+x = ca.SX.sym("x", 3)
+# as a study's worker compiles: in a thread of a process its parent may kill at any time
+threading.Thread(target=cache.compile_function,
+                 args=(ca.Function("vifs_test_cube", [x], [x**3 + 1]),)).run()
+"""
+
+
+def test_a_compile_whose_process_is_killed_leaves_no_compiler_and_no_build_directory(tmp_path):
+    """The process compiling is killed by SIGKILL (as a study's parent kills a worker: nothing
+    of it runs after): its compiler's supervisor kills the compiler's group and removes the
+    build directory. Before, the compiler ran on and the directory stayed for an hour."""
+    cc, pidfile = _slow_compiler(tmp_path)
+    cache_d = tmp_path / "cache"
+    env = {**os.environ, cache.ENV: str(cache_d), "CC": str(cc)}
+    proc = subprocess.Popen([sys.executable, "-c", _COMPILE_IN_A_THREAD], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        compiler = _started(pidfile, proc)
+        assert [p.name for p in cache_d.iterdir() if p.name.endswith(".tmp")]  # compiling
+        proc.kill()
+        proc.communicate(timeout=60)
+        deadline = time.monotonic() + 30  # the supervisor looks for its parent 20 times a s
+        while (not _gone(compiler) or list(cache_d.iterdir())) and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        proc.kill()
+    assert _gone(compiler), "the compiler outlived the process that started it"
+    assert list(cache_d.iterdir()) == []
 
 
 _KILLED_MID_WRITE = """
@@ -469,7 +527,137 @@ def test_an_altered_memo_is_not_loaded_but_made_again(private, tmp_path):
     assert any("not loading the cached memo" in str(x.message) for x in w)
 
 
-def test_an_unpicklable_result_is_returned_not_kept(private, tmp_path):
-    out = cache.memoized("vifs_test_memo", "r", lambda: (lambda: 3))
-    assert out() == 3
+def test_an_unpicklable_result_is_returned_not_kept_and_says_so_once(private, tmp_path):
+    """A result that does not pickle (here a local closure, what the design once held) is
+    returned, not kept: one warning naming the memo and the reason for the process however
+    often it is made, and memo_status says so (the JSON of vifs fly carries it)."""
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        for _ in range(2):
+            out = cache.memoized("vifs_test_memo", "r", lambda: (lambda: 3))
+            assert out() == 3
     assert not list((tmp_path / "cache").glob("vifs_test_memo-*"))
+    (warning,) = [str(x.message) for x in w]
+    assert "vifs_test_memo memo is not kept" in warning and "pickle" in warning
+    status = cache.memo_status("vifs_test_memo")
+    assert status.startswith("not kept: ") and "pickle" in status
+
+
+def test_a_memo_of_the_wrong_type_is_made_again(private, tmp_path):
+    """A memo that verifies but holds another type than the caller expects (another version's
+    result under the same key, a planted one with its digest) is not returned: one warning,
+    made again, and the right one kept."""
+    cache.memoized("vifs_test_memo", "t", lambda: [1, 2, 3])
+    with pytest.warns(RuntimeWarning, match="it holds a list, expected a dict"):
+        out = cache.memoized("vifs_test_memo", "t", lambda: {"a": 1}, expected=dict)
+    assert out == {"a": 1} and cache.memo_status("vifs_test_memo") == "written"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert cache.memoized("vifs_test_memo", "t", _never_called, expected=dict) == {"a": 1}
+    assert cache.memo_status("vifs_test_memo") == "loaded"
+
+
+def _never_called():
+    raise AssertionError("made again: the memo was not loaded")
+
+
+# --- a FIFO or a directory where a library, a memo or a digest should be ----------------------
+
+
+@pytest.fixture
+def no_fifo_opened(monkeypatch):
+    """os.open of a FIFO fails the test at once (it would wait for a writer forever)."""
+    real = os.open
+
+    def guarded(path, *args, **kwargs):
+        st = os.stat(path) if os.path.exists(path) else None  # stat of a FIFO never blocks
+        assert st is None or not stat.S_ISFIFO(st.st_mode), f"a FIFO was opened: {path}"
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(os, "open", guarded)
+
+
+def _plant(path: Path, kind: str) -> None:
+    path.unlink()
+    if kind == "fifo":
+        os.mkfifo(path, 0o600)
+    else:
+        path.mkdir(mode=0o700)
+        (path / "inside").write_text("x")
+
+
+@pytest.mark.parametrize("kind", ["fifo", "directory"])
+@pytest.mark.parametrize("where", ["library", "digest"])
+def test_a_fifo_or_directory_for_a_library_is_rebuilt(private, no_fifo_opened, kind, where):
+    """A FIFO or a directory at a library's name or its digest's: never opened (a FIFO's open
+    blocks forever), one warning, the library rebuilt under its own name and loaded."""
+    cache.compile_function(_cube())
+    (lib,) = _libraries(private)
+    side = lib.with_name(lib.name + ".sha256")
+    _plant(lib if where == "library" else side, kind)
+    with pytest.warns(RuntimeWarning, match="not loading the cached library.*not a regular"):
+        f = cache.compile_function(_cube())
+    assert _compiled(f) and np.allclose(np.array(f([1, 2, 3])).ravel(), [2, 9, 28])
+    assert stat.S_ISREG(os.lstat(lib).st_mode) and stat.S_ISREG(os.lstat(side).st_mode)
+    assert cache.verified(lib)
+    assert sorted(p.name for p in private.iterdir()) == [lib.name, side.name]
+
+
+@pytest.mark.parametrize("kind", ["fifo", "directory"])
+@pytest.mark.parametrize("where", ["memo", "digest"])
+def test_a_fifo_or_directory_for_a_memo_is_made_again(private, no_fifo_opened, kind, where):
+    calls = []
+    _memo(private, "f", calls=calls)
+    (memo,) = private.glob("vifs_test_memo-*.pkl")
+    _plant(memo if where == "memo" else memo.with_name(memo.name + ".sha256"), kind)
+    with pytest.warns(RuntimeWarning, match="not loading the cached memo.*not a regular"):
+        out, _ = _memo(private, "f", calls=calls)
+    assert len(calls) == 2 and out["parts"] == "f"
+    assert cache.memo_status("vifs_test_memo") == "written" and cache.verified(memo)
+    _memo(private, "f", calls=calls)
+    assert len(calls) == 2 and cache.memo_status("vifs_test_memo") == "loaded"
+
+
+# --- the loop's design ------------------------------------------------------------------------
+
+
+def test_the_fly_loops_design_is_written_once_then_loaded(private, monkeypatch):
+    """The design of `vifs fly`'s loop (the default vehicle, its onboard sensors) in an empty
+    cache is made and written; the next design of the same loop loads it, making nothing.
+    Fails where the design does not pickle (a local closure in the model did that, and the
+    memo was silently never written)."""
+    from analysis.closed_loop import ONBOARD_SENSORS, make_sensors
+    from ocp import design
+    from vifs_sym import Insect
+
+    made = []
+    real = design._exact_design
+    monkeypatch.setattr(design, "_exact_design", lambda *a: made.append(a) or real(*a))
+    insect = Insect.load(cli.DEFAULT_SPECIES)
+    first = design.design_model(insect, make_sensors(ONBOARD_SENSORS))
+    assert cache.memo_status("design") == "written" and len(made) == 1
+    (memo,) = private.glob("design-*.pkl")
+    assert cache.verified(memo)
+    second = design.design_model(insect, make_sensors(ONBOARD_SENSORS))
+    assert cache.memo_status("design") == "loaded" and len(made) == 1
+    assert second.states == first.states and second.measured == first.measured
+    for name in ("Phi", "Gamma", "C", "D", "y0", "x_orbit"):
+        np.testing.assert_array_equal(getattr(second, name), getattr(first, name))
+
+
+def test_a_second_vifs_fly_loads_the_design_and_says_so(capsys, monkeypatch):
+    """Two `vifs fly --json` runs (in the user's cache, where the libraries are): the second
+    loads the design memo, makes no design, and its JSON says "design_memo": "loaded"."""
+    from ocp import design
+
+    made = []
+    real = design._exact_design
+    monkeypatch.setattr(design, "_exact_design", lambda *a: made.append(a) or real(*a))
+    records = []
+    for _ in range(2):
+        code = cli.main(["fly", "--duration", "0.02", "--json"])
+        out, err = capsys.readouterr()
+        assert code == 0, err
+        records.append(json.loads(out))
+    assert records[0]["design_memo"] in ("written", "loaded")
+    assert records[1]["design_memo"] == "loaded" and len(made) <= 1

@@ -18,9 +18,15 @@ this process's user compiled:
 - A library is compiled in a private temporary directory inside the cache (its source, the
   compiler's own temporary files and its output), made 0700, then its sha256 is written beside
   it (`NAME.so.sha256`, 0600, in `sha256sum` format), and both are renamed into place: a
-  half-written library never has the final name. An interrupt (KeyboardInterrupt, or SIGTERM as
-  the CLI raises it) kills the compiler's process group and removes the directory; one that only
-  a killed process could leave is removed by a later compile once it is an hour old.
+  half-written library never has the final name. The compiler runs under a supervisor process
+  in a session of its own: an interrupt (KeyboardInterrupt, or SIGTERM as the CLI raises it)
+  kills the compiler's process group and removes the directory, and where the process that
+  started the compile dies without a word (a study's worker killed by its parent) the
+  supervisor kills the group and removes the directory itself. One that only a power cut could
+  leave is removed by a later compile once it is an hour old.
+- Nothing at a library's, a digest's or a memo's name is opened unless it is a regular file (a
+  FIFO would block the open forever); anything else there (a FIFO, a directory) is not
+  verified, warned about once and replaced by the rebuilt file.
 - Before the library is loaded, the recorded digest is checked against the file (both regular
   files owned by the user, not writable by group or others): a truncated, replaced or planted
   library is never loaded (dlopen of a truncated one is a SIGBUS), it is rebuilt. A library that
@@ -38,9 +44,9 @@ import functools
 import hashlib
 import os
 import shutil
-import signal
 import stat
 import subprocess
+import sys
 import tempfile
 import time
 import warnings
@@ -169,9 +175,14 @@ def _sidecar(library: Path) -> Path:
 def _read_private(path: Path, limit: int = -1) -> bytes | None:
     """The content of `path` (at most `limit` bytes) if it is a regular file owned by this
     user and not writable by group or others, checked on the open file (opened without
-    following a symlink, so what is checked is what is read); None otherwise."""
-    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    following a symlink, so what is checked is what is read); None otherwise. Nothing but a
+    regular file is opened (a FIFO's open would wait for a writer, forever): lstat first, and
+    O_NONBLOCK for one swapped in between, which then fails the check on the open file."""
+    flags = (os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOFOLLOW", 0)
+             | getattr(os, "O_CLOEXEC", 0))
     try:
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            return None
         fd = os.open(path, flags)
     except OSError:
         return None
@@ -186,6 +197,16 @@ def _private_file_digest(path: Path) -> str | None:
     """sha256 of a private regular file of this user (_read_private); None otherwise."""
     data = _read_private(path)  # a library is at most a few MB
     return None if data is None else hashlib.sha256(data).hexdigest()
+
+
+def _is_regular(path: Path) -> bool:
+    """A regular file (not a symlink) or nothing there."""
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode)
+    except FileNotFoundError:
+        return True
+    except OSError:
+        return False
 
 
 def _recorded_digest(library: Path) -> str | None:
@@ -210,7 +231,9 @@ def verified(library: Path, what: str = "library") -> bool:
     actual = _private_file_digest(library)
     if recorded is not None and actual == recorded:
         return True
-    if recorded is None:
+    if not all(_is_regular(p) for p in (library, _sidecar(library))):
+        why = "it or its digest record is not a regular file (a FIFO, a directory, a symlink)"
+    elif recorded is None:
         why = "no digest was recorded for it (it was not compiled here)"
     elif actual is None:
         why = "it is not a private regular file of this user"
@@ -220,21 +243,79 @@ def verified(library: Path, what: str = "library") -> bool:
     return False
 
 
+# The compiler's supervisor, a Python process of its own (argv: the pid that started it, the
+# build directory, the command). It runs the compiler in a process group of its own and kills
+# that group (cc1, as, ld too) when told to (SIGTERM) or when the process that started it is
+# gone however it died (a study's worker killed by its parent, SIGKILL included: nothing of
+# that process runs then), removing the build directory in that case, which nobody else would.
+_SUPERVISOR = r"""
+import os, shutil, signal, sys, time
+parent, build, command = int(sys.argv[1]), sys.argv[2], sys.argv[3:]
+child = None
+def kill_group():
+    try:
+        os.killpg(child, signal.SIGKILL)
+    except OSError:  # the group has ended
+        pass
+    try:
+        os.waitpid(child, 0)
+    except ChildProcessError:  # reaped already
+        pass
+def stop(*_):
+    if child is not None:
+        kill_group()
+    os._exit(128 + signal.SIGTERM)
+signal.signal(signal.SIGTERM, stop)
+signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})  # no stop() before the group exists
+child = os.fork()
+if child == 0:
+    os.setpgid(0, 0)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
+    try:
+        os.execvp(command[0], command)
+    except OSError as e:
+        os.write(2, f"{command[0]}: {e.strerror}\n".encode())
+    os._exit(127)
+try:
+    os.setpgid(child, child)
+except OSError:  # the child has exec'd: it set its group itself first
+    pass
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
+while True:
+    pid, status = os.waitpid(child, os.WNOHANG)
+    if pid:
+        code = os.waitstatus_to_exitcode(status)
+        os._exit(code if code >= 0 else 128 - code)
+    if os.getppid() != parent:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+        kill_group()
+        for _ in range(5):
+            shutil.rmtree(build, ignore_errors=True)
+            if not os.path.lexists(build):
+                break
+            time.sleep(0.02)
+        os._exit(1)
+    time.sleep(0.05)
+"""
+
+
 def _run_compiler(command: list[str], cwd: Path) -> None:
-    """Run the compiler in its own process group with its temporary files in `cwd`; on any
-    exception (KeyboardInterrupt included) kill the whole group (cc1, as, ld too) first, so
-    nothing keeps writing after the caller removes `cwd`."""
+    """Run the compiler under its supervisor (_SUPERVISOR) in a session of its own, with its
+    temporary files in `cwd`. On any exception here (KeyboardInterrupt, the CLI's Terminated)
+    the supervisor is told to kill the compiler's group and waited for, so nothing keeps
+    writing after the caller removes `cwd`; where this process dies without a word, the
+    supervisor kills the group and removes `cwd` itself."""
     env = {**os.environ, "TMPDIR": str(cwd), "TMP": str(cwd), "TEMP": str(cwd)}
-    proc = subprocess.Popen(command, cwd=cwd, env=env, stdin=subprocess.DEVNULL,
+    supervised = [sys.executable, "-I", "-S", "-c", _SUPERVISOR, str(os.getpid()), str(cwd),
+                  *command]
+    proc = subprocess.Popen(supervised, cwd=cwd, env=env, stdin=subprocess.DEVNULL,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             errors="replace", start_new_session=True)
     try:
         out, err = proc.communicate()
     except BaseException:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except OSError:
-            pass
+        proc.terminate()
         proc.wait()
         raise
     if proc.returncode:
@@ -301,8 +382,21 @@ def _record_and_place(made: Path, target: Path, tmp: Path) -> None:
         os.fsync(f.fileno())
     with open(made, "rb") as f:
         os.fsync(f.fileno())
+    for final in (_sidecar(target), target):  # a directory there cannot be renamed over
+        _displace_directory(final, tmp)
     os.replace(record, _sidecar(target))
     os.replace(made, target)
+
+
+def _displace_directory(path: Path, tmp: Path) -> None:
+    """Move a directory standing at `path` (in the private cache: only this user can have put
+    it there) into the build directory `tmp`, removed with it; rename replaces anything
+    else (a FIFO, a symlink) itself."""
+    try:
+        if stat.S_ISDIR(os.lstat(path).st_mode):
+            os.replace(path, tempfile.mkdtemp(prefix="displaced-", dir=tmp))
+    except FileNotFoundError:
+        pass
 
 
 # ----------------------------------------------------------------------------------------------
@@ -321,14 +415,38 @@ def _source_digest(directories: tuple[str, ...]) -> str:
     return h.hexdigest()
 
 
-def memoized(name: str, parts, make, sources=()):
+# How the last memoized(name) of this process went, by name: "loaded", "written" or
+# "not kept: <reason>" (memo_status).
+_memo_status: dict[str, str] = {}
+
+
+def memo_status(name: str) -> str | None:
+    """How this process's last memoized(name) went: "loaded" (from the cache), "written" (made
+    and kept), "not kept: <reason>" (made, and made again by every later process), or None
+    (no such memo asked for). For a command's JSON record."""
+    return _memo_status.get(name)
+
+
+def _not_kept(name: str, why: str) -> None:
+    _memo_status[name] = f"not kept: {why}"
+    _warn_once(f"vifs_sym: the {name} memo is not kept ({why}); it is made again in every "
+               "process")
+
+
+def _why(e: BaseException) -> str:
+    return f"{type(e).__name__}: {' '.join(str(e).split())}"[:200]
+
+
+def memoized(name: str, parts, make, sources=(), expected: type | None = None):
     """make()'s result, made once per key and kept in the cache directory as a pickle. The key
     is the sha256 of `parts` pickled (the inputs: anything picklable), the Python sources under
     the `sources` directories (the code that computes it) and the versions of CasADi and NumPy.
     A pickle runs code as it loads, as a library does, so a memo is written and checked as the
     libraries are (module docstring): private, its digest beside it, loaded only if it is the
-    file this user wrote; anything else (no private directory, a file that fails the check or
-    does not unpickle, a result that does not pickle) recomputes, never fails."""
+    file this user wrote and (`expected`) of the expected type. Anything else (no private
+    directory, a file that fails the check, does not unpickle or is of another type, a result
+    that does not pickle) recomputes, never fails, and says so once: a warning, and
+    memo_status(name)."""
     import pickle
 
     import numpy as np
@@ -339,30 +457,41 @@ def memoized(name: str, parts, make, sources=()):
                              + f"{ca.__version__} {np.__version__} {_FORMAT}".encode()
                              ).hexdigest()[:24]
         path = cache_dir() / f"{name}-{key}.pkl"
-    except (OSError, pickle.PicklingError, TypeError, AttributeError):
+    except Exception as e:  # noqa: BLE001 - unpicklable inputs, no private directory
+        _not_kept(name, f"no key or directory for it: {_why(e)}")
         return make()
     if verified(path, what="memo"):
-        data = _read_private(path)
         try:
-            return pickle.loads(data)
-        except Exception:  # noqa: BLE001 - an unreadable memo is only a slower start
-            pass
+            out = pickle.loads(_read_private(path))
+        except Exception as e:  # noqa: BLE001 - an unreadable memo is only a slower start
+            _warn_once(f"vifs_sym: not loading the cached memo {path}: it does not unpickle "
+                       f"({_why(e)}); making it again")
+        else:
+            if expected is None or isinstance(out, expected):
+                _memo_status[name] = "loaded"
+                return out
+            _warn_once(f"vifs_sym: not loading the cached memo {path}: it holds a "
+                       f"{type(out).__name__}, expected a {expected.__name__}; making it again")
     out = make()
-    tmp = None
     try:
-        data = pickle.dumps(out)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", suffix=".tmp", dir=path.parent))
+        _write_memo(path, pickle.dumps(out))
+    except Exception as e:  # noqa: BLE001 - a result that does not pickle, a full disk
+        _not_kept(name, _why(e))
+    else:
+        _memo_status[name] = "written"
+    return out
+
+
+def _write_memo(path: Path, data: bytes) -> None:
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.stem}-", suffix=".tmp", dir=path.parent))
+    try:
         made = tmp / "memo"
         fd = os.open(made, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         _record_and_place(made, path, tmp)
-    except (OSError, pickle.PicklingError, TypeError, AttributeError):
-        pass  # a memo that cannot be kept is made again next time
     finally:
-        if tmp is not None:
-            _remove_tree(tmp)
-    return out
+        _remove_tree(tmp)
 
 
 # ----------------------------------------------------------------------------------------------

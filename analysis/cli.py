@@ -1042,9 +1042,12 @@ def _fly_maneuver(args):
     from .closed_loop import ManeuverSpec
 
     if args.plan is not None:
-        if not Path(args.plan).is_file():
+        from ocp.tracking import load_plan
+
+        if not os.path.isfile(args.plan):  # False too for a name the OS cannot take
             raise UsageError(f"--plan: {_cut(args.plan)!r} is not a file; expected a "
                              "maneuver_KIND.json written by vifs maneuver --out")
+        load_plan(args.plan, label="--plan")  # before the work; a ParameterError names the key
         return ManeuverSpec(kind=args.maneuver or "plan", plan_file=args.plan,
                             plan_model=args.plan_model)
     if args.maneuver is None:
@@ -1432,34 +1435,129 @@ def cmd_montecarlo(args) -> int:
     return EXIT_OK
 
 
+# What a replay file (analysis.montecarlo.replay_record, written as worst/*.json) holds: each
+# key and the JSON type of its value; a task's start_*, mismatch_* and gust_* keys are numbers
+_REPLAY_KEYS = {"format": str, "species": str, "set": list, "setup": dict, "task": dict}
+_REPLAY_SETUP = {"feedback": str, "duration_s": float, "noise_scale": float}
+_REPLAY_TASK = {"task": int, "run": int, "controller": str, "seed": int}
+_REPLAY_GUST = ("gust_speed_m_s", "gust_heading_deg", "gust_start_s")
+
+
 def load_replay(path: str) -> tuple:
-    """(insect, Scenario) of a replay file of vifs montecarlo; UsageError names what is
-    wrong."""
-    import json
+    """(insect, Scenario) of a replay file of vifs montecarlo: checked against what
+    replay_record writes (_replay_schema), then by the checks of the options it replays
+    (--species and --set, --start, --gust, --mismatch, --noise, --duration, --seed), before
+    analysis.montecarlo.scenario_of rebuilds the run. One UsageError names the key."""
+    from vifs_sym.params import _read_json
 
-    from .montecarlo import REPLAY_FORMAT, scenario_of
+    from .montecarlo import scenario_of
 
-    p = Path(path)
-    if not p.is_file():
+    if not os.path.isfile(path):  # False too for a name the OS cannot take
         raise UsageError(f"--replay: {_cut(path)!r} is not a file; expected a worst/*.json of "
                          "vifs montecarlo")
-    try:
-        rec = json.loads(p.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise UsageError(f"--replay: {_cut(path)!r} is not JSON ({e})") from None
-    if not isinstance(rec, dict) or rec.get("format") != REPLAY_FORMAT:
-        raise UsageError(f"--replay: {_cut(path)!r} has format "
-                         f"{rec.get('format') if isinstance(rec, dict) else None!r}; expected "
-                         f"{REPLAY_FORMAT!r} (a worst/*.json of vifs montecarlo)")
-    ins = load_insect(rec["species"], [tuple(s) for s in rec["set"]])
+    rec = _read_json(Path(path), "--replay", expected="a worst/*.json of vifs montecarlo")
+
+    def refuse(key: str, what: str):
+        return UsageError(f"--replay: {_cut(path)!r}: {key} {what}")
+
+    _replay_schema(rec, refuse)
+    try:  # as --species and --set
+        ins = load_insect(rec["species"], [tuple(item) for item in rec["set"]])
+        require_thorax_kinematics(ins)
+    except (UsageError, ParameterError) as e:
+        raise refuse("species, set", f"are not usable: {e}") from None
+    _replay_options(ins, rec["task"], rec["setup"], refuse)
     try:
         sc = scenario_of(rec["task"], rec["setup"])
-        sc.check()
-    except (KeyError, TypeError, ValueError) as e:
-        raise UsageError(f"--replay: {_cut(path)!r}: the run is not usable ({e})") from None
-    if not all(math.isfinite(v) for v in sc.start.values()):
-        raise UsageError(f"--replay: {_cut(path)!r}: the start is not finite")
+        sc.check()  # the controller and the feedback
+    except ValueError as e:
+        raise refuse("task", f"is not usable: {e}") from None
     return ins, sc
+
+
+def _replay_schema(rec, refuse) -> None:
+    """A replay record's keys and the types of their values, as replay_record writes them."""
+    from .montecarlo import REPLAY_FORMAT
+
+    if not isinstance(rec, dict):
+        raise refuse("the file", f"holds a {type(rec).__name__}; expected a JSON object (a "
+                                 "worst/*.json of vifs montecarlo)")
+    if rec.get("format") != REPLAY_FORMAT:
+        raise refuse("format", f"= {_cut(repr(rec.get('format')))}; expected "
+                               f"{REPLAY_FORMAT!r}")
+    _replay_keys(rec, "", _REPLAY_KEYS, ("row",), refuse)  # row: the table's, for reference
+    setup, task = rec["setup"], rec["task"]
+    # setup's species and sets: the study's, which the record's species and set repeat
+    _replay_keys(setup, "setup.", _REPLAY_SETUP, ("species", "sets"), refuse)
+    numbers = [k for k in task if k.startswith(("start_", "mismatch_")) or k in _REPLAY_GUST]
+    _replay_keys(task, "task.", {**_REPLAY_TASK, **dict.fromkeys(numbers, float)}, (), refuse)
+    missing = [k for k in _REPLAY_GUST if k not in task]
+    if missing and len(missing) < len(_REPLAY_GUST):
+        raise refuse(f"task.{missing[0]}", f"is missing; expected {', '.join(_REPLAY_GUST)} "
+                                           "together")
+    for i, item in enumerate(rec["set"]):
+        if not (isinstance(item, list) and len(item) == 2 and isinstance(item[0], str)):
+            raise refuse(f"set[{i}]", f"= {_cut(repr(item))}; expected [\"SECTION.KEY\", "
+                                      "VALUE]")
+
+
+def _replay_options(ins, task: dict, setup: dict, refuse) -> None:
+    """The replayed numbers through the checks of the options they replay, each given the
+    option's text for the value (repr: the same float back)."""
+    from .closed_loop import Scenario
+    from .montecarlo import GUST_DURATION
+
+    def options(prefix: str) -> str:  # the task's values as the option's K=V,... text
+        return ",".join(f"{k[len(prefix):]}={v!r}" for k, v in task.items()
+                        if k.startswith(prefix))
+
+    def duration(text: str):  # vifs fly's --duration: the number, then the flight's memory
+        _check_flight_size(ins, _positive(text), Scenario.steps_per_beat)
+
+    gust = (f"speed={task['gust_speed_m_s']!r},start={task['gust_start_s']!r},"
+            f"duration={GUST_DURATION!r}" if "gust_speed_m_s" in task else "")
+    for key, check, text in (("task.start_*", _start, options("start_")),
+                             ("task.mismatch_*", _mismatch, options("mismatch_")),
+                             ("task.gust_*", _gust, gust),
+                             ("setup.noise_scale", _noise_scale, repr(setup["noise_scale"])),
+                             ("setup.duration_s", duration, repr(setup["duration_s"])),
+                             ("task.seed", _positive_int(0), repr(task["seed"]))):
+        try:
+            if text:
+                check(text)
+        except (UsageError, argparse.ArgumentTypeError) as e:
+            raise refuse(key, f"is not usable: {e}") from None
+    if gust and task["gust_speed_m_s"] < 0:  # a Monte Carlo gust's peak: its heading its way
+        raise refuse("task.gust_speed_m_s", f"= {task['gust_speed_m_s']!r}; expected a peak "
+                                            "speed >= 0 m/s (gust_heading_deg gives its way)")
+
+
+def _replay_keys(record: dict, where: str, keys: dict, optional: tuple, refuse) -> None:
+    """Every key of `keys` in `record`, of its type (float: a finite number; int: one >= 0),
+    and no other key but the `optional` ones."""
+    for key in record:
+        if key not in keys and key not in optional:
+            raise refuse(f"{where}{_cut(key)}", f"is not a key of a replay file; expected "
+                                                f"{', '.join(keys)}")
+    names = {str: "a string", list: "a list", dict: "an object", int: "an integer >= 0",
+             float: "a finite number"}
+    for key, kind in keys.items():
+        if key not in record:
+            raise refuse(f"{where}{key}", f"is missing; expected {names[kind]}")
+        v = record[key]
+        if kind in (int, float):
+            ok = isinstance(v, int | float) and not isinstance(v, bool)
+            if ok and kind is int:
+                ok = isinstance(v, int) and v >= 0
+            elif ok:
+                try:
+                    ok = math.isfinite(v)
+                except OverflowError:  # an integer past any float
+                    ok = False
+        else:
+            ok = isinstance(v, kind)
+        if not ok:
+            raise refuse(f"{where}{key}", f"= {_cut(repr(v))}; expected {names[kind]}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1502,6 +1600,10 @@ def _number(accept, expected: str):
 
 
 _positive = _number(lambda x: x > 0, "a finite number > 0")
+# --noise of vifs fly, and of a replay's noise scale
+_noise_scale = _number(lambda x: 0 <= x <= 1000, "a number from 0 to 1000, a multiple of the "
+                                                 "noise levels the filter is tuned for")
+
 
 
 # Upper bounds of the size options, each with what it protects. Measured on the 2-core
@@ -1883,10 +1985,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "and a thorax of X less quality factor; or give relative changes as "
                         "mass=..,inertia=..,quality_factor=..,resonance=.. (the resonance "
                         "only by name: 10 %% off it the blowfly cannot hover)")
-    p.add_argument("--noise", type=_number(
-        lambda x: 0 <= x <= 1000, "a number from 0 to 1000, a multiple of the noise levels the "
-                                  "filter is tuned for"),
-                   default=1.0, metavar="SCALE",
+    p.add_argument("--noise", type=_noise_scale, default=1.0, metavar="SCALE",
                    help="sensor noise, as a multiple of the levels the filter is tuned for "
                         "(default 1; 0 for none; at most 1000)")
     p.add_argument("--seed", type=_positive_int(0), default=0, metavar="N",

@@ -39,7 +39,6 @@ planned state (the LQR: -K (s - s_ref)).
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +47,9 @@ import numpy as np
 
 from vifs_sym.body import BODY
 from vifs_sym.controls import CONTROLS
+from vifs_sym.forward import MAX_SPEED
+from vifs_sym.kinematics import PRESET_ATTRIBUTE
+from vifs_sym.params import ParameterError, _read_json, _shown, schema
 
 from .design import AXES, PREVIOUS, DesignModel
 from .lqr import Controller
@@ -106,26 +108,88 @@ class Plan:
                 **({"check": self.check} if self.check else {})}
 
 
-def load_plan(path) -> dict:
-    """The plan of a `vifs maneuver --out DIR` record (maneuver_KIND.json): body states x
-    (n+1, 12), control parameters z (n, 8), kind. One clear error per missing or bad field."""
-    path = Path(path)
-    try:
-        rec = json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        raise ValueError(f"plan {str(path)!r}: cannot be read as JSON ({e})") from e
-    res = rec.get("result", rec)  # a maneuver study's record holds the result under "result"
-    try:
-        x, z = np.array(res["x"], float), np.array(res["z_rad"], float)
-    except (KeyError, TypeError, ValueError) as e:
-        raise ValueError(f"plan {str(path)!r}: expected fields x (n+1 x 12) and z_rad (n x 8) "
-                         f"of a maneuver record ({e!r})") from e
-    if x.ndim != 2 or z.ndim != 2 or x.shape[1] != BODY.size or z.shape[1] != len(CONTROLS) \
-            or x.shape[0] != z.shape[0] + 1 or not (np.isfinite(x).all() and np.isfinite(z).all()):
-        raise ValueError(f"plan {str(path)!r}: x has shape {x.shape}, z_rad {z.shape}; expected "
-                         f"(n+1, {BODY.size}) and (n, {len(CONTROLS)}) finite numbers")
-    kind = res.get("maneuver", {}).get("kind", rec.get("kind", "plan"))
+# The largest |value| a plan may hold, per body state (SI): past any maneuver the planner
+# plans (vifs maneuver goes to 1 m and two turns), inside where the model holds (pitch short of
+# the ZYX singularity at 90 deg, speeds below vifs_sym.forward.MAX_SPEED); beyond them a plan
+# is not a maneuver's, and would only fly to inf
+_PLAN_STATE_LIMITS = {"x": 1e3, "y": 1e3, "z": 1e3, "roll": math.pi / 2, "pitch": math.pi / 2,
+                      "yaw": 8 * math.pi, "vx": MAX_SPEED, "vy": MAX_SPEED, "vz": MAX_SPEED,
+                      "wx": 1e3, "wy": 1e3, "wz": 1e3}
+
+
+def _plan_control_limits() -> list[tuple[float, float]]:
+    """Each control parameter's range (rad): its preset field's (vifs_sym.params)."""
+    fields = {f.attr: f for f in schema() if f.section == "kinematics"}
+    out = []
+    for name in CONTROLS:
+        f = fields[PRESET_ATTRIBUTE[name.rsplit("_", 1)[0]]]
+        out.append((f.lo * f.scale, f.hi * f.scale))
+    return out
+
+
+def load_plan(path, label: str = "plan") -> dict:
+    """The plan of a `vifs maneuver --out DIR` record (maneuver_KIND.json, the plan under
+    "maneuver"), of a maneuver study's (under "result") or a ManeuverResult.to_dict() itself:
+    body states x (n+1, 12), control parameters z (n, 8), kind. Anything else is one
+    ValueError (a vifs_sym ParameterError, `label` first) naming the file and the key."""
+    from .maneuver import KINDS
+
+    name = repr(str(path))
+    rec = _read_json(Path(path), label, expected="a maneuver_KIND.json of vifs maneuver --out")
+
+    def refuse(key: str, what: str):
+        return ParameterError(f"{label}: {name}: {key} {what}", field=key)
+
+    if not isinstance(rec, dict):
+        raise refuse("the file", f"holds a {type(rec).__name__}; expected a JSON object, a "
+                                 "maneuver record")
+    where, res = "", rec
+    if isinstance(rec.get("result"), dict):
+        where, res = "result.", rec["result"]
+    elif isinstance(rec.get("maneuver"), dict) and {"x", "z_rad"} & set(rec["maneuver"]):
+        where, res = "maneuver.", rec["maneuver"]  # (a result's own "maneuver" is its kind)
+    x = _plan_table(res, where + "x", BODY.names, _PLAN_STATE_LIMITS.values(), refuse)
+    z = _plan_table(res, where + "z_rad", CONTROLS, _plan_control_limits(), refuse)
+    if len(x) != len(z) + 1:
+        raise refuse(where + "x", f"has {len(x)} states and z_rad {len(z)} wingbeats; expected "
+                                  "one state more than wingbeats")
+    maneuver = res.get("maneuver", {})
+    if not isinstance(maneuver, dict):
+        raise refuse(where + "maneuver", "is not an object; expected the maneuver's kind and "
+                                         "size")
+    kind = maneuver.get("kind", rec.get("kind", "plan"))
+    if kind not in (*KINDS, "plan"):
+        raise refuse(where + "maneuver.kind", f"= {_shown(kind)}; expected one of "
+                                              f"{', '.join(KINDS)}")
     return {"x": x, "z": z, "kind": kind}
+
+
+def _plan_table(res: dict, key: str, columns, limits, refuse) -> np.ndarray:
+    """res[key] as an (n, len(columns)) array of numbers, n >= 1, each column inside its
+    limits: (lo, hi) or |value| <= limit."""
+    rows = res.get(key.rpartition(".")[2])
+    if rows is None:
+        raise refuse(key, f"is missing; expected a list of rows of {len(columns)} numbers")
+    if not (isinstance(rows, list) and rows and all(
+            isinstance(r, list) and len(r) == len(columns) for r in rows)):
+        raise refuse(key, f"is not a list of rows of {len(columns)} numbers "
+                          f"({', '.join(columns)})")
+    bad = next(((k, v) for k, r in enumerate(rows) for v in r
+                if isinstance(v, bool) or not isinstance(v, int | float)), None)
+    if bad is not None:  # (an integer of more digits than Python reads is kept as a string)
+        raise refuse(key, f"row {bad[0]}: {_shown(bad[1])} is not a number")
+    try:
+        a = np.array(rows, float)
+    except OverflowError:  # an integer past any float
+        raise refuse(key, "holds a number past any float") from None
+    for j, (column, limit) in enumerate(zip(columns, limits, strict=True)):
+        lo, hi = limit if isinstance(limit, tuple) else (-limit, limit)
+        bad = np.flatnonzero(~((a[:, j] >= lo) & (a[:, j] <= hi)))  # NaN too
+        if bad.size:
+            k = int(bad[0])
+            raise refuse(key, f"row {k}: {column} = {a[k, j]:g} is out of range; expected a "
+                              f"number from {lo:.6g} to {hi:.6g} (SI)")
+    return a
 
 
 def _rz(angle: float) -> np.ndarray:

@@ -516,6 +516,11 @@ def test_maneuver_json_reaches_the_target_and_saves(capsys, tmp_path):
                                                      "velocity_m_per_s", "rate_rad_per_s"}
     assert (tmp_path / "maneuver_hop.png").stat().st_size > 0
     assert json.loads((tmp_path / "maneuver_hop.json").read_text())["kind"] == "hop"
+    from ocp.tracking import load_plan  # what vifs fly --plan reads of the file
+
+    plan = load_plan(tmp_path / "maneuver_hop.json")
+    assert plan["kind"] == "hop"
+    assert np.array_equal(plan["x"], m["x"]) and np.array_equal(plan["z"], m["z_rad"])
 
 
 def test_maneuver_that_cannot_be_flown_exits_4_and_bad_size_2(capsys):

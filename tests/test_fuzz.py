@@ -15,14 +15,18 @@ test is EXAMPLES[...] below; together they run in ~15 s.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import io
+import json
 import math
 import os
 import tempfile
+from pathlib import Path
 from unittest import mock
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -36,6 +40,7 @@ BLOWFLY = vs.Insect.preset("blowfly_mfi")
 BLOWFLY_TEXT = (SPECIES_DIR / "blowfly_mfi.toml").read_text()
 FIELDS = [f for f in schema()]
 KEYS = [f"{f.section}.{f.key}" for f in FIELDS]
+PLAN = Path(__file__).parent / "data" / "maneuver_climb_5mm_10.json"
 
 
 def fuzz_settings(name: str):
@@ -373,3 +378,341 @@ def test_the_fuzzed_checks_are_the_commands_own():
     assert "sweep_arguments(args)" in inspect.getsource(cli.cmd_sweep)
     assert "montecarlo_arguments(args)" in inspect.getsource(cli.cmd_montecarlo)
 
+
+# ----------------------------------------------------------------------------------------------
+# hostile inputs and files: each case refused as the README's exit codes say, with one line
+# that names the option or the key, before any work
+
+
+def _refused(argv, *words, code=2):
+    """`vifs argv` exits `code` with one 'vifs: error:' line holding `words`, stdout empty."""
+    got, out, err = _vifs(argv)
+    lines = err.splitlines()
+    assert got == code and out == "" and len(lines) == 1, (argv, got, err)
+    assert lines[0].startswith("vifs: error: ") and len(lines[0]) < 2000, lines
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
+
+
+_LONG_NAME = "a" * 300 + ".json"  # past NAME_MAX (255): the OS refuses to look it up
+
+
+@pytest.mark.parametrize("argv", [
+    ["fly", "--plan", _LONG_NAME], ["fly", "--controller", "lqr", "--plan", _LONG_NAME],
+    ["fly", "--replay", _LONG_NAME], ["forces", "--species", _LONG_NAME[:-5] + ".toml"],
+    ["forces", "--kinematics", _LONG_NAME], ["fit-kinematics", _LONG_NAME],
+])
+def test_a_file_name_too_long_is_bad_input_naming_the_option(argv):
+    option = next((a for a in argv if a in ("--plan", "--replay", "--species", "--kinematics")),
+                  "kinematics")
+    _refused(argv, option.lstrip("-"), "is not a file" if option in ("--plan", "--replay")
+             else "File name too long")
+
+
+def _kinematics(left_stroke: str, right_stroke: str | None = None, harmonics: str = "") -> str:
+    """A kinematics file (docs/kinematics.md) with these stroke keys, the rotation fixed."""
+    rotation = "a0_deg = 0.0\na_deg = [40.0]\nb_deg = [0.0]\n"
+    text = (f'[meta]\nsource = "made up"\n{harmonics}\n[left.stroke]\n{left_stroke}\n'
+            f"[left.rotation]\n{rotation}")
+    if right_stroke is not None:
+        text += f"[right.stroke]\n{right_stroke}\n[right.rotation]\n{rotation}"
+    return text
+
+
+_STILL = "a0_deg = 10.0\na_deg = [0.0, 0.0]\nb_deg = [0.0, 0.0]"
+_FLAT_SERIES = "phase = [0.0, 0.25, 0.5, 0.75]\nangle_deg = [3.0, 3.0, 3.0, 3.0]"
+_MOVING = "a0_deg = 10.0\na_deg = [60.0, 0.0]\nb_deg = [0.0, 0.0]"
+
+
+@pytest.mark.parametrize("text, field, moving", [
+    (_kinematics(_STILL), "left.stroke", _kinematics(_STILL.replace("[0.0, 0.0]", "[0.5, 0.0]",
+                                                                    1))),
+    (_kinematics(_FLAT_SERIES, harmonics="harmonics = 1"), "left.stroke",
+     _kinematics(_FLAT_SERIES.replace("3.0, 3.0, 3.0, 3.0", "3.0, 3.5, 3.0, 2.5"),
+                 harmonics="harmonics = 1")),
+    (_kinematics(_MOVING, _STILL), "right.stroke", _kinematics(_MOVING, _MOVING)),
+])
+@pytest.mark.parametrize("command", [["forces"], ["forces", "--speed", "1"], ["fit-kinematics"]])
+def test_a_kinematics_file_whose_stroke_does_not_move_is_refused(tmp_path, text, field, moving,
+                                                                 command):
+    """A stroke of no amplitude is the advance ratio's zero denominator (it was exit 70, a
+    ZeroDivisionError); one that moves a degree peak to peak loads."""
+    from vifs_sym.measured import load_kinematics
+
+    path = tmp_path / "still.toml"
+    path.write_text(text)
+    argv = command + ([str(path)] if command == ["fit-kinematics"] else ["--kinematics",
+                                                                          str(path)])
+    _refused(argv, field, "peak to peak", "at least 1 deg")
+    path.write_text(moving)
+    assert load_kinematics(path).n_harmonics >= 1
+
+
+_DIGITS = "7" * 5000  # past Python's 4300-digit limit of int(str)
+
+
+def _blowfly_with(key: str, text: str) -> str:
+    section, _, name = key.partition(".")
+    lines, inside = [], False
+    for line in BLOWFLY_TEXT.splitlines():
+        if line.startswith("["):
+            inside = line.strip() == f"[{section}]"
+        if inside and line.split("=")[0].strip() == name:
+            line = f"{name} = {text}"
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("where", ["species", "kinematics", "replay", "plan"])
+def test_an_integer_of_5000_digits_is_refused_naming_its_field(tmp_path, where):
+    """tomllib and json raise a bare ValueError for it (exit 70 before)."""
+    if where == "species":
+        path = tmp_path / "fly.toml"
+        path.write_text(_blowfly_with("wing.length_mm", _DIGITS))
+        _refused(["forces", "--species", str(path)], "wing.length_mm", "5000 digits")
+    elif where == "kinematics":
+        path = tmp_path / "k.toml"
+        path.write_text(_kinematics(_STILL.replace("a0_deg = 10.0", f"a0_deg = {_DIGITS}")))
+        _refused(["forces", "--kinematics", str(path)], "left.stroke.a0_deg", "5000 digits")
+    elif where == "replay":
+        rec = _replay_record()
+        path = tmp_path / "r.json"
+        path.write_text(json.dumps(rec).replace(str(rec["task"]["seed"]), _DIGITS))
+        _refused(["fly", "--replay", str(path)], "task.seed", "integer of 5000 digits")
+    else:
+        rec = json.loads(PLAN.read_text())
+        rec["result"]["x"][2][0] = 0
+        path = tmp_path / "p.json"
+        path.write_text(json.dumps(rec).replace("[0, ", f"[{_DIGITS}, "))
+        _refused(["fly", "--controller", "lqr", "--plan", str(path)], "result.x", "row 2",
+                 "integer of 5000 digits")
+
+
+# --- vifs fly --replay FILE: what analysis.montecarlo.replay_record writes, and nothing else
+
+
+def _replay_record() -> dict:
+    """A replay file's record as cmd_montecarlo writes it (replay_record of a drawn task, and
+    the table's row beside it), on a vehicle with a --set, without flying anything."""
+    from analysis.montecarlo import make_montecarlo, replay_record
+
+    study = make_montecarlo("blowfly_mfi", [("wing.length_mm", 10.0)], 1, ["lqr"],
+                            mismatch_spread={"mass": 0.1, "inertia": 0.1})
+    return {**replay_record(study.tasks[0], study.setup), "row": {"run": 0}}
+
+
+def _edited_replay(edit):
+    rec = _replay_record()
+    edit(rec)
+    return rec
+
+
+def _set(where: str, key: str, value):
+    def edit(rec):
+        (rec if where == "" else rec[where])[key] = value
+    return edit
+
+
+def _drop(where: str, key: str):
+    def edit(rec):
+        (rec if where == "" else rec[where]).pop(key)
+    return edit
+
+
+_BAD_REPLAYS = [  # (what, the file's text or an edit of a good record, words of the refusal)
+    ("nested 1e5 deep", "[" * 100_000 + "]" * 100_000, ["nested too deeply"]),
+    ("a list", "[1, 2]", ["holds a list", "JSON object"]),
+    ("not JSON", "{format: 1}", ["cannot be read as JSON"]),
+    ("not UTF-8", b"\xff\xfe{}", ["not UTF-8"]),
+    ("no species", _drop("", "species"), ["species is missing"]),
+    ("no set", _drop("", "set"), ["set is missing"]),
+    ("no setup", _drop("", "setup"), ["setup is missing"]),
+    ("no task", _drop("", "task"), ["task is missing"]),
+    ("set an int", _set("", "set", 3), ["set = 3", "a list"]),
+    ("set item short", _set("", "set", [["wing.length_mm"]]), ["set[0]", "SECTION.KEY"]),
+    ("set value bad", _set("", "set", [["wing.length_mm", -1]]), ["wing.length_mm = -1"]),
+    ("set key unknown", _set("", "set", [["wing.lenght_mm", 9]]), ["did you mean"]),
+    ("task a list", _set("", "task", [1]), ["task = [1]", "an object"]),
+    ("task a string", _set("", "task", "run 0"), ["task = 'run 0'", "an object"]),
+    ("task key unknown", _set("task", "worker", 1), ["task.worker", "not a key"]),
+    ("start a string", _set("task", "start_roll", "5"), ["task.start_roll = '5'", "finite"]),
+    ("start unknown", _set("task", "start_rol", 5.0), ["task.start_*", "rol=5.0"]),
+    ("start 1e308", _set("task", "start_roll", 1e308), ["task.start_*", "--start: roll",
+                                                        "at most 180"]),
+    ("start NaN", _set("task", "start_x", math.nan), ["task.start_x = nan", "finite"]),
+    ("seed a float", _set("task", "seed", 3.5), ["task.seed = 3.5", "integer"]),
+    ("seed a string", _set("task", "seed", "3"), ["task.seed = '3'", "integer"]),
+    ("seed a bool", _set("task", "seed", True), ["task.seed = True", "integer"]),
+    ("seed negative", _set("task", "seed", -1), ["task.seed = -1", "integer >= 0"]),
+    ("controller", _set("task", "controller", "pid"), ["controller = 'pid'"]),
+    ("noise NaN", _set("setup", "noise_scale", math.nan), ["setup.noise_scale = nan"]),
+    ("noise negative", _set("setup", "noise_scale", -1.0), ["setup.noise_scale",
+                                                            "from 0 to 1000"]),
+    ("noise a string", _set("setup", "noise_scale", "1"), ["setup.noise_scale = '1'"]),
+    ("gust NaN", _set("task", "gust_speed_m_s", math.nan), ["task.gust_speed_m_s = nan"]),
+    ("gust 1e308", _set("task", "gust_speed_m_s", 1e308), ["task.gust_*", "--gust: speed",
+                                                           "from -50 to 50"]),
+    ("gust negative", _set("task", "gust_speed_m_s", -0.2), ["task.gust_speed_m_s", ">= 0"]),
+    ("gust heading inf", _set("task", "gust_heading_deg", math.inf),
+     ["task.gust_heading_deg = inf"]),
+    ("gust half given", _drop("task", "gust_start_s"), ["task.gust_start_s is missing"]),
+    ("mismatch 0.7", _set("task", "mismatch_mass", 0.7), ["task.mismatch_*",
+                                                          "between -0.5 and 0.5"]),
+    ("duration 0", _set("setup", "duration_s", 0), ["setup.duration_s", "> 0"]),
+    ("duration 1e308", _set("setup", "duration_s", 1e308), ["--duration 1e+308", "memory"]),
+    ("feedback", _set("setup", "feedback", "radar"), ["feedback = 'radar'"]),
+    ("species null", _set("", "species", None), ["species = None", "a string"]),
+    ("species unknown", _set("", "species", "dragon"), ["no preset named 'dragon'"]),
+    ("format", _set("", "format", "vifs-replay-0"), ["format = 'vifs-replay-0'"]),
+]
+
+
+@pytest.mark.parametrize("what, content, words", _BAD_REPLAYS, ids=[c[0] for c in _BAD_REPLAYS])
+def test_a_file_that_is_no_replay_is_refused_naming_the_key(tmp_path, what, content, words):
+    """Each of these was flown (NaN noise tumbled the body to 542 deg, species null flew the
+    default preset) or exit 70 (KeyError, TypeError, AttributeError, RecursionError)."""
+    path = tmp_path / "worst.json"
+    if callable(content):
+        content = json.dumps(_edited_replay(content))
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    flown = mock.Mock(side_effect=AssertionError("a bad replay was flown"))
+    with mock.patch.object(cli, "_fly_loop", flown):
+        _refused(["fly", "--replay", str(path)], "--replay", *words)
+
+
+def test_a_replay_larger_than_any_is_refused_unread(tmp_path):
+    path = tmp_path / "worst.json"
+    with open(path, "wb") as f:  # 100 MB, sparse: the size is refused before a byte is read
+        f.truncate(100 << 20)
+    _refused(["fly", "--replay", str(path)], "--replay", "larger than an input file can be")
+
+
+def test_a_good_replay_is_the_run_montecarlo_flew():
+    """What load_replay gives is analysis.montecarlo.scenario_of's Scenario of the task, on the
+    record's vehicle."""
+    from analysis.montecarlo import scenario_of
+
+    rec = _replay_record()
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "worst.json")
+        with open(path, "w") as f:
+            json.dump(rec, f)
+        ins, sc = cli.load_replay(path)
+    assert ins == vs.Insect.preset("blowfly_mfi").replace("wing.length_mm", 10.0)
+    assert sc.to_dict() == scenario_of(rec["task"], rec["setup"]).to_dict()
+    assert sc.gust is not None and set(sc.mismatch) == {"mass", "inertia"}
+
+
+# a replayed value -> (the option whose check it must pass, that option's text for it)
+_REPLAYED_AS = {
+    "start_roll": lambda v: (cli._start, f"roll={v!r}"),
+    "start_z": lambda v: (cli._start, f"z={v!r}"),
+    "gust_speed_m_s": lambda v: (cli._gust, f"speed={v!r},start=0.1,duration=0.05"),
+    "mismatch_inertia": lambda v: (cli._mismatch, f"inertia={v!r}"),
+    "noise_scale": lambda v: (cli._noise_scale, repr(v)),
+    "duration_s": lambda v: (_flight_duration, repr(v)),
+}
+
+
+def _flight_duration(text: str) -> None:
+    """What vifs fly checks of --duration: the number, then the memory the flight keeps."""
+    cli._check_flight_size(BLOWFLY, cli._positive(text), 40)
+
+
+@fuzz_settings("numbers")
+@given(st.sampled_from(sorted(_REPLAYED_AS)), st.one_of(
+    st.floats(allow_nan=False), st.floats(-2e3, 2e3), st.sampled_from([0.0, -0.0, 1e308]),
+    st.integers(-10 ** 30, 10 ** 30)))
+def test_a_replay_passes_exactly_the_checks_of_the_options_it_replays(key, value):
+    """A replayed number is refused where the option it replays refuses it, and only there
+    (a negative gust aside: a Monte Carlo gust's speed is its peak, its heading its way)."""
+    where = "setup" if key in ("noise_scale", "duration_s") else "task"
+    rec = _edited_replay(_set(where, key, value))
+    check, text = _REPLAYED_AS[key](value)
+    try:
+        check(text)
+        option_takes = not (key == "gust_speed_m_s" and value < 0)
+    except (cli.UsageError, argparse.ArgumentTypeError):
+        option_takes = False
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "worst.json")
+        with open(path, "w") as f:
+            json.dump(rec, f)
+        try:
+            cli.load_replay(path)
+            replay_takes = True
+        except cli.UsageError:
+            replay_takes = False
+    assert replay_takes == option_takes, (key, value)
+
+
+# --- vifs fly --plan FILE: a maneuver record, and nothing else
+
+
+def _plan_edit(edit):
+    rec = json.loads(PLAN.read_text())
+    edit(rec["result"])
+    return rec
+
+
+def _row(key: str, k: int, j: int, value):
+    def edit(res):
+        res[key][k][j] = value
+    return edit
+
+
+_BAD_PLANS = [
+    ("a list", "[1]", ["holds a list"]),
+    ("nested 1e5 deep", "[" * 100_000 + "]" * 100_000, ["nested too deeply"]),
+    ("not JSON", "x = 1", ["cannot be read as JSON"]),
+    ("result a string", '{"result": "x"}', ["x is missing"]),
+    ("maneuver a string", _plan_edit(lambda r: r.update(maneuver="climb")),
+     ["result.maneuver is not an object"]),
+    ("kind a list", _plan_edit(lambda r: r["maneuver"].update(kind=["climb"])),
+     ["result.maneuver.kind = ['climb']"]),
+    ("no x", _plan_edit(lambda r: r.pop("x")), ["result.x is missing"]),
+    ("no z", _plan_edit(lambda r: r.pop("z_rad")), ["result.z_rad is missing"]),
+    ("x empty", _plan_edit(lambda r: r.update(x=[], z_rad=[])), ["result.x is not a list"]),
+    ("x a row short", _plan_edit(lambda r: r["x"][3].pop()), ["result.x is not a list of rows"]),
+    ("x a string", _plan_edit(_row("x", 3, 0, "0.1")), ["result.x", "row 3", "not a number"]),
+    ("x a bool", _plan_edit(_row("x", 3, 0, True)), ["result.x", "row 3", "not a number"]),
+    ("z a beat short", _plan_edit(lambda r: r["z_rad"].pop()), ["one state more"]),
+    ("x NaN", _plan_edit(_row("x", 5, 2, math.nan)), ["result.x", "row 5", "z = nan"]),
+    ("x huge", _plan_edit(_row("x", 5, 2, 1e300)), ["result.x", "row 5", "z = 1e+300"]),
+    ("x integer past floats", _plan_edit(_row("x", 5, 2, 10 ** 400)), ["past any float"]),
+    ("pitch past 90 deg", _plan_edit(_row("x", 4, 4, 1.6)), ["pitch = 1.6"]),
+    ("z huge", _plan_edit(_row("z_rad", 5, 0, 1e300)), ["result.z_rad", "amplitude_left"]),
+    ("z aoa negative", _plan_edit(_row("z_rad", 1, 2, -0.1)), ["aoa_mid_left = -0.1"]),
+]
+
+
+@pytest.mark.parametrize("what, content, words", _BAD_PLANS, ids=[c[0] for c in _BAD_PLANS])
+def test_a_file_that_is_no_plan_is_refused_naming_the_key_before_the_work(tmp_path, what,
+                                                                          content, words):
+    """Each was exit 70 after the loop's design (AttributeError, RecursionError, ...) or flew
+    to 'position RMS inf mm'."""
+    path = tmp_path / "plan.json"
+    path.write_text(content if isinstance(content, str) else json.dumps(content))
+    designed = mock.Mock(side_effect=AssertionError("the loop was designed for a bad plan"))
+    with mock.patch.object(cli, "_fly_loop", designed):
+        _refused(["fly", "--controller", "lqr", "--plan", str(path)], "--plan", *words)
+
+
+@pytest.mark.parametrize("layout", ["study record", "vifs maneuver --out", "result itself"])
+def test_a_plan_is_read_where_each_writer_puts_it(tmp_path, layout):
+    """A maneuver study's record holds the plan under "result", the file of vifs maneuver
+    --out under "maneuver" (the ManeuverReport's to_dict, beside the trim), and a
+    ManeuverResult.to_dict() at the top."""
+    from ocp.tracking import load_plan
+
+    result = json.loads(PLAN.read_text())["result"]
+    rec = {"study record": {"result": result, "note": "..."},
+           "vifs maneuver --out": {"insect": "blowfly_mfi", "kind": "climb", "trim": {},
+                                   "maneuver": result, "playback": {}},
+           "result itself": result}[layout]
+    path = tmp_path / "maneuver_climb.json"
+    path.write_text(json.dumps(rec))
+    plan = load_plan(path)
+    assert plan["kind"] == "climb"
+    assert np.array_equal(plan["x"], result["x"]) and np.array_equal(plan["z"], result["z_rad"])

@@ -50,6 +50,9 @@ from .params import ParameterError, _read_toml, schema
 
 WINGS = ("left", "right")
 MAX_HARMONICS = 200
+# The least stroke a file may give (peak to peak): the wing's speed, its forces and the
+# advance ratio's denominator scale with the stroke, and no wing flies on less than a degree
+MIN_STROKE_DEG = 1.0
 
 
 @dataclass(frozen=True)
@@ -145,6 +148,9 @@ def load_kinematics(path) -> MeasuredKinematics:
                 raise refuse(field, "is missing; expected a0_deg, a_deg, b_deg or phase, "
                                     "angle_deg")
             c, r = _angle(sec[angle], field, harmonics, refuse)
+            if angle == "stroke" and _peak_to_peak(c) < MIN_STROKE_DEG:
+                raise refuse(field, f"moves {_peak_to_peak(c):.3g} deg peak to peak; expected "
+                                    f"a stroke of at least {MIN_STROKE_DEG:g} deg")
             fitted |= r is not None
             rms = max(rms, r or 0.0)
             series[field] = c
@@ -170,6 +176,14 @@ def _numbers(value, field: str, refuse) -> np.ndarray:
     if not np.all(np.isfinite(out)) or np.any(np.abs(out) > 1e4):
         raise refuse(field, "holds a value that is not finite or beyond 1e4 deg")
     return out
+
+
+def _peak_to_peak(c: np.ndarray) -> float:
+    """The peak-to-peak angle of the series (a0, a_1..a_m, b_1..b_m), sampled at 16 phases per
+    harmonic."""
+    m = (len(c) - 1) // 2
+    wt = 2 * np.pi * np.outer(np.arange(16 * max(m, 1)) / (16 * max(m, 1)), np.arange(1, m + 1))
+    return float(np.ptp(np.cos(wt) @ c[1:1 + m] + np.sin(wt) @ c[1 + m:]))
 
 
 def _angle(sec: dict, field: str, harmonics, refuse):

@@ -18,10 +18,13 @@ design into the model's matrices, imports this module (so this one cannot import
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import numbers
 import os
+import re
 import stat
+import sys
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,8 +49,9 @@ class ParameterError(ValueError):
         self.field = field
 
 
-# A preset file is a few kilobytes; anything past this is not one (and /dev/zero, or a file
-# that grows as it is read, must not be read until memory runs out).
+# A preset file is a few kilobytes, a replay file one, a maneuver plan of 10 wingbeats 22 kB;
+# anything past this is not one (and /dev/zero, or a file that grows as it is read, must not
+# be read until memory runs out).
 MAX_FILE_BYTES = 1 << 20
 
 
@@ -412,17 +416,71 @@ def _read_toml(path: Path, label: str = "species") -> dict:
         raise ParameterError(f"{label}: {path.name}: not usable: nested too deeply for "
                              "TOML's parser; expected a file of sections and keys",
                              field=label) from None
+    except ValueError:  # an integer of more digits than Python converts (sys.int_info)
+        field, digits = _long_integer(text)
+        raise ParameterError(f"{label}: {path.name}: {field} is an integer of {digits} "
+                             f"digits; expected a number (an integer of at most "
+                             f"{sys.get_int_max_str_digits()} digits)", field=field) from None
 
 
-def _read_text(path: Path, label: str = "species") -> str:
-    """The text of a species file (or another TOML input: `label` names it in the errors),
-    read only if it is a regular file of at most MAX_FILE_BYTES: a directory, a FIFO (which
-    would wait for a writer forever), a device (/dev/zero never ends) or a socket is refused
-    before it is opened for reading."""
+def _long_integer(text: str) -> tuple[str, int]:
+    """Where a TOML text holds an integer of more digits than Python converts, which
+    tomllib's ValueError does not say (the section.key of its line, else the line), and its
+    digits."""
+    limit = sys.get_int_max_str_digits()
+    section = ""
+    for n, line in enumerate(text.splitlines(), 1):
+        head = re.match(r"\s*\[+\s*([^\]]+?)\s*\]", line)
+        if head:
+            section = head.group(1) + "."
+        digits = max((len(run.replace("_", "")) for run in re.findall(r"[0-9_]+", line)),
+                     default=0)
+        if digits > limit:
+            key = line.partition("=")[0].strip() if "=" in line else ""
+            return (f"{section}{key}" if key else f"line {n}"), digits
+    return "a number", limit + 1
+
+
+class _LongInteger(str):
+    """The digits of a JSON integer longer than Python converts (sys.get_int_max_str_digits),
+    kept as text so that the check of the key holding it refuses it by name."""
+
+    def __repr__(self) -> str:
+        return f"<an integer of {len(self.lstrip('-'))} digits>"
+
+
+def _read_json(path: Path, label: str, expected: str = "a JSON file"):
+    """What a JSON input file holds (a replay, a maneuver plan; `label` names it in the
+    errors), read as _read_text reads it. Not JSON, nested past Python's recursion limit: a
+    ParameterError naming the file. An integer of more digits than Python converts is a
+    _LongInteger, which is no number."""
+    text = _read_text(path, label, expected, kind="an input file")
+    limit = sys.get_int_max_str_digits()
+
+    def integer(digits: str):
+        return int(digits) if not limit or len(digits.lstrip("-")) <= limit else \
+            _LongInteger(digits)
+
+    try:
+        return json.loads(text, parse_int=integer)
+    except json.JSONDecodeError as e:
+        raise ParameterError(f"{label}: {_shown(str(path), 300)} cannot be read as JSON ({e}); "
+                             f"expected {expected}", field=label) from None
+    except RecursionError:
+        raise ParameterError(f"{label}: {_shown(str(path), 300)} is nested too deeply to be "
+                             f"read; expected {expected}", field=label) from None
+
+
+def _read_text(path: Path, label: str = "species", expected: str = "a TOML file",
+               kind: str = "a preset file") -> str:
+    """The text of a species file (or another input file: `label` names it in the errors,
+    `expected` says what it should be, `kind` what is too large), read only if it is a
+    regular file of at most MAX_FILE_BYTES: a directory, a FIFO (which would wait for a writer
+    forever), a device (/dev/zero never ends) or a socket is refused before it is opened."""
     name = str(path)
 
     def refuse(what: str):
-        return ParameterError(f"{label}: {_shown(name, 300)} {what}; expected a TOML file",
+        return ParameterError(f"{label}: {_shown(name, 300)} {what}; expected {expected}",
                               field=label)
 
     if "\0" in name:  # the OS cannot even be asked about such a name
@@ -437,13 +495,13 @@ def _read_text(path: Path, label: str = "species") -> str:
     kinds = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
              (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
              (stat.S_ISSOCK, "a socket"))
-    for test, kind in kinds:
+    for test, what in kinds:
         if test(st.st_mode):
-            raise refuse(f"is {kind}, not a regular file")
+            raise refuse(f"is {what}, not a regular file")
     if not stat.S_ISREG(st.st_mode):
         raise refuse("is not a regular file")
     if st.st_size > MAX_FILE_BYTES:
-        raise refuse(f"is {st.st_size} bytes, larger than a preset file can be "
+        raise refuse(f"is {st.st_size} bytes, larger than {kind} can be "
                      f"({MAX_FILE_BYTES} bytes)")
     try:
         # O_NONBLOCK: should the path have become a FIFO since the stat, open does not wait
@@ -465,7 +523,7 @@ def _read_text(path: Path, label: str = "species") -> str:
     finally:
         os.close(fd)
     if size > MAX_FILE_BYTES:
-        raise refuse(f"is larger than a preset file can be ({MAX_FILE_BYTES} bytes)")
+        raise refuse(f"is larger than {kind} can be ({MAX_FILE_BYTES} bytes)")
     raw = b"".join(chunks)
     try:
         return raw.decode("utf-8")

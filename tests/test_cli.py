@@ -422,6 +422,52 @@ def test_installed_console_script():
     assert bad.returncode == 2 and bad.stdout == "" and len(bad.stderr.splitlines()) == 1
 
 
+def test_the_console_script_loads_the_cli_behind_its_interrupt_handling():
+    """pyproject.toml's `vifs` is analysis.entry:main, which imports no more than the standard
+    library before it catches Ctrl-C, and says what analysis.cli says of one."""
+    from analysis import cli, entry
+
+    scripts = tomllib.loads(Path(__file__).parents[1].joinpath("pyproject.toml").read_text())
+    assert scripts["project"]["scripts"]["vifs"] == "analysis.entry:main"
+    line, code = cli._stopped(signal.SIGINT)
+    assert entry.INTERRUPTED == (f"{cli.PROG}: {line}", code)
+
+
+# Python that blocks in the import of NumPy (the first heavy module analysis.cli imports) until
+# a signal comes, after saying so on stdout; then runs the given entry
+_IMPORT_BLOCKED = """
+import sys, time
+class Blocked:
+    def find_spec(self, name, path=None, target=None):
+        if name == "numpy":
+            print("importing", flush=True)
+            time.sleep(120)
+        return None
+sys.meta_path.insert(0, Blocked())
+sys.argv = ["vifs", "forces", "--json"]
+from {module} import main
+sys.exit(main())
+"""
+
+
+def test_ctrl_c_while_the_program_loads_is_the_interrupt_line_not_a_traceback():
+    """SIGINT in the first second (analysis.cli importing NumPy and CasADi) was a Python
+    traceback; through the console script's entry it is 'vifs: interrupted', exit 130."""
+    for module, expected in (("analysis.entry", 130), ("analysis.cli", None)):
+        proc = subprocess.Popen([sys.executable, "-c", _IMPORT_BLOCKED.format(module=module)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert proc.stdout.readline() == "importing\n"
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=60)
+        finally:
+            proc.kill()
+        if expected is None:  # the cli module alone cannot catch it: what the entry is for
+            assert "Traceback" in err and "KeyboardInterrupt" in err
+        else:
+            assert (proc.returncode, out, err) == (expected, "", "vifs: interrupted\n")
+
+
 # ----------------------------------------------------------------------------------------------
 # trim, stability, terrain, simulate --sensors
 

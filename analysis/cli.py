@@ -98,7 +98,10 @@ def parse_set(text: str) -> tuple[str, object]:
     key, raw = key.strip(), raw.strip()
     if not eq or not key:
         raise argparse.ArgumentTypeError(
-            f"{text!r} is not of the form SECTION.KEY=VALUE, e.g. wing.length_mm=12")
+            f"{_cut(text)!r} is not of the form SECTION.KEY=VALUE, e.g. wing.length_mm=12")
+    if "\n" in text or "\r" in text:  # TOML would read a second line as a second key
+        raise argparse.ArgumentTypeError(
+            f"{_cut(text)!r} holds a line break; expected one SECTION.KEY=VALUE per --set")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
@@ -107,6 +110,10 @@ def parse_set(text: str) -> tuple[str, object]:
         raise argparse.ArgumentTypeError(
             f"{key} = {_cut(raw)} is nested too deeply; expected a number, true/false, "
             "a list of 3 numbers or a name") from None
+    except ValueError:  # an integer of more digits than Python converts
+        raise argparse.ArgumentTypeError(
+            f"{key} = {_cut(raw)} is an integer of more than {sys.get_int_max_str_digits()} "
+            "digits; expected a number") from None
     return key, value
 
 
@@ -115,6 +122,23 @@ def _cut(text: str, limit: int = 40) -> str:
     its length (a 400-digit number stays one readable line)."""
     text = str(text)
     return text if len(text) <= limit else f"{text[:limit - 3]}... ({len(text)} characters)"
+
+
+def _float(text: str) -> float:
+    """float(text), of ASCII text only: Python's float() and int() also read the digits of
+    other scripts ('١٢') and full-width ones ('５'), which are not numbers on a command line.
+    Raises ValueError."""
+    if not text.isascii():
+        raise ValueError(f"{text!r} holds a character that is not ASCII")
+    return float(text)
+
+
+def _int(text: str) -> int:
+    """int(text), of ASCII text only (as _float). Raises ValueError, also for an integer of
+    more digits than Python converts."""
+    if not text.isascii():
+        raise ValueError(f"{text!r} holds a character that is not ASCII")
+    return int(text)
 
 
 def _check_key(key: str, option: str = "--set") -> None:
@@ -700,6 +724,10 @@ def cmd_stability(args) -> int:
 def cmd_terrain(args) -> int:
     from .terrain import plot_terrain, run_terrain, run_terrain_flapping
 
+    if args.compile and not args.guided:
+        raise UsageError("--compile: only with --guided (the guided body's wingbeat runs in "
+                         "CasADi's VM unless compiled; the flapping model's flight is always "
+                         "compiled)")
     ins = load_insect(args.species, args.set)
     require_thorax_kinematics(ins)  # before the work
     out = _out_dir(args.out)
@@ -815,8 +843,10 @@ def _key_values(option: str, text: str, known: dict) -> dict[str, float]:
         if not eq or key not in known:
             raise UsageError(f"{option}: {_cut(item.strip())!r} is not of the form KEY=VALUE "
                              f"with KEY one of {', '.join(known)}")
+        if key in out:  # the last would win without a word
+            raise UsageError(f"{option}: {key} given twice; expected each key once")
         try:
-            value = float(raw)
+            value = _float(raw)
         except ValueError:
             raise UsageError(f"{option}: {key} = {_cut(raw.strip())!r} is not a number; "
                              f"expected {known[key]}") from None
@@ -867,7 +897,7 @@ def _gust(text: str):
     axes = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
     text = text.strip()
     try:
-        speed = float(text)
+        speed = _float(text)
     except ValueError:
         pass
     else:
@@ -903,7 +933,7 @@ def _mismatch(text: str) -> dict[str, float]:
     from .closed_loop import MISMATCH_KEYS
 
     try:
-        x = float(text)
+        x = _float(text)
     except ValueError:
         kv = _key_values("--mismatch", text, {k: "a relative change, e.g. 0.1 for +10 %"
                                               for k in MISMATCH_KEYS})
@@ -1110,9 +1140,15 @@ def _sensors(spec: str) -> list:
     from vifs_sym.sensors import make_sensors
 
     try:
-        return make_sensors(spec)
+        sensors = make_sensors(spec)
     except ValueError as e:  # make_sensors' refusal of the list, which names what it expects
         raise UsageError(str(e)) from e
+    names = [s.name for s in sensors]
+    twice = next((n for n in names if names.count(n) > 1), None)
+    if twice is not None:  # the model's outputs are named by the sensor
+        raise UsageError(f"--sensors {_cut(spec)!r}: {twice} named twice; expected each "
+                         "sensor once")
+    return sensors
 
 
 def _out_dir(path):
@@ -1274,6 +1310,9 @@ def _vary(texts: list[str]) -> dict:
     fields = {f"{f.section}.{f.key}": f for f in schema()}
     vary = {}
     for text in texts:
+        if not text.isascii():  # parse_vary's float() would read '١٠' (see _float)
+            raise UsageError(f"--vary: {_cut(text)!r} holds a character that is not ASCII; "
+                             "expected SECTION.KEY=A:B:N or SECTION.KEY=V1,V2,..")
         try:
             key, spec = parse_vary(text)
         except ValueError as e:
@@ -1569,7 +1608,7 @@ def _positive_int(minimum: int, maximum: int | None = None, why: str = ""):
     protects (time or memory), in the message that refuses a larger one."""
     def parse(text: str) -> int:
         try:
-            n = int(text)
+            n = _int(text)
         except ValueError:  # also an integer of more than 4300 digits
             raise argparse.ArgumentTypeError(f"{_cut(text)!r} is not an integer") from None
         if n < minimum:
@@ -1588,7 +1627,7 @@ def _number(accept, expected: str):
     """argparse type: a finite float that accept(x) takes; else one line with `expected`."""
     def parse(text: str) -> float:
         try:
-            x = float(text)
+            x = _float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{_cut(text)!r} is not a number; expected "
                                              f"{expected}") from None
@@ -1600,10 +1639,14 @@ def _number(accept, expected: str):
 
 
 _positive = _number(lambda x: x > 0, "a finite number > 0")
+# The highest start above the ground (m): the optic flow that a sensor sees falls as 1 / height,
+# at 10 m to 1 % of its value at the default 10 cm; past that a height only loses digits
+# (1e308 m gave a clearance of "inf cm")
+MAX_HEIGHT = 10.0
+_height = _number(lambda x: 0 < x <= MAX_HEIGHT, f"a height in m, > 0 and at most {MAX_HEIGHT:g}")
 # --noise of vifs fly, and of a replay's noise scale
 _noise_scale = _number(lambda x: 0 <= x <= 1000, "a number from 0 to 1000, a multiple of the "
                                                  "noise levels the filter is tuned for")
-
 
 
 # Upper bounds of the size options, each with what it protects. Measured on the 2-core
@@ -1645,12 +1688,12 @@ def _speeds(text: str) -> list[float]:
     try:
         if ":" in text:
             a, b, n = text.split(":")
-            n = int(n)
+            n = _int(n)
             if not 2 <= n <= 200:
                 raise ValueError
-            values = np.linspace(float(a), float(b), n).tolist()
+            values = np.linspace(_float(a), _float(b), n).tolist()
         else:
-            values = [float(v) for v in text.split(",")]
+            values = [_float(v) for v in text.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"{_cut(text)!r} is not usable; expected A:B:N (2 to 200 speeds from A to B, m/s) "
@@ -1773,9 +1816,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-seed", type=_positive_int(0), default=None, metavar="SEED",
                    help="add each sensor's measurement noise, reproducibly for SEED (>= 0; "
                         "needs --sensors)")
-    p.add_argument("--height", type=_positive, default=0.1, metavar="M",
-                   help="initial height above the (flat) ground in m (default 0.1), which the "
-                        "optic-flow sensor sees")
+    p.add_argument("--height", type=_height, default=0.1, metavar="M",
+                   help="initial height above the (flat) ground in m (default 0.1, at most "
+                        f"{MAX_HEIGHT:g}), which the optic-flow sensor sees")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write wingbeat.png (reference Fig. 7 over the last two wingbeats), "
                         "trajectory.png, simulation.npz (t, x, y, state_names, output_names) and "
@@ -1850,12 +1893,13 @@ def build_parser() -> argparse.ArgumentParser:
         "at this speed, and below ~0.02 m/s the default texture's flow no longer falls with "
         "height; 10 m/s is past any insect's top speed"),
                    help="forward speed in m/s (default 0.5; 0.05 to 10)")
-    p.add_argument("--height", type=_positive, default=0.10, metavar="M",
-                   help="starting height in m (default 0.10)")
+    p.add_argument("--height", type=_height, default=0.10, metavar="M",
+                   help=f"starting height in m (default 0.10, at most {MAX_HEIGHT:g})")
     p.add_argument("--guided", action="store_true",
                    help="fly the kinematic guided body, not the flapping model")
     p.add_argument("--compile", action="store_true",
-                   help="with --guided: compile the wingbeat to C (a few seconds; the VM is "
+                   help="with --guided (refused without it: the flapping model's flight is "
+                        "always compiled): compile the wingbeat to C (a few seconds; the VM is "
                         "faster for one run)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write terrain.png (profile and height; flow and thresholds) and "
@@ -1998,6 +2042,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_fly, replayed_defaults={k: p.get_default(k) for k in _REPLAYED})
 
     _add_study_commands(sub, common)
+    parser.commands = list(sub.choices)  # what bare `vifs` lists
     return parser
 
 
@@ -2146,13 +2191,15 @@ def _main(argv: list[str] | None) -> int:
     args = None
 
     def debug() -> bool:  # before the arguments are parsed, look for the flag itself
-        return args.debug if args is not None else "--debug" in argv
+        return getattr(args, "debug", False) if args is not None else "--debug" in argv
 
     try:
         args = parser.parse_args(argv)
         if args.command is None:
-            parser.print_help(sys.stderr)
-            return EXIT_USAGE
+            parser.error(f"no command given; expected one of {', '.join(parser.commands)}")
+        if sys.stdout is None:  # started with fd 1 closed: the output has nowhere to go
+            return _error("cannot write to stdout: it is closed; expected an open standard "
+                          "output (a terminal, a file or a pipe)", EXIT_WRITE, debug())
         if args.json:
             with _stdout_only_for_python():
                 return args.func(args)

@@ -114,10 +114,12 @@ def chosen_outputs(evaluation: str, outputs: list[str] | None) -> list[str]:
         raise ValueError(f"--eval: {evaluation!r}; expected one of {', '.join(EVALUATIONS)}")
     known = EVALUATIONS[evaluation]
     outputs = list(known) if not outputs else list(outputs)
-    for o in outputs:
+    for i, o in enumerate(outputs):
         if o not in known:
             raise ValueError(f"--outputs: {o[:40]!r} is not an output of {evaluation}; "
                              f"expected some of {', '.join(known)}")
+        if o in outputs[:i]:  # the table would have the column twice
+            raise ValueError(f"--outputs: {o} named twice; expected each output once")
     return outputs
 
 

@@ -368,10 +368,14 @@ def test_bad_toml_file_is_bad_input(capsys, tmp_path):
     assert code == 2 and out == "" and len(err.splitlines()) == 1
 
 
-def test_no_subcommand_prints_help_and_exits_2(capsys):
+def test_no_subcommand_is_one_line_listing_the_commands_and_exits_2(capsys):
+    """Bare `vifs` is bad input like any other: one line (the commands, and where the help
+    is), not the whole help."""
     code, out, err = run(capsys)
     assert code == 2 and out == ""
-    assert "usage: vifs" in err and "simulate" in err and "forces" in err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("vifs: error: no command given")
+    assert "simulate" in err and "forces" in err and "montecarlo" in err and "vifs --help" in err
 
 
 @pytest.mark.parametrize("argv", [(), ("species",), ("forces",), ("simulate",)])
@@ -466,6 +470,16 @@ def test_ctrl_c_while_the_program_loads_is_the_interrupt_line_not_a_traceback():
             assert "Traceback" in err and "KeyboardInterrupt" in err
         else:
             assert (proc.returncode, out, err) == (expected, "", "vifs: interrupted\n")
+
+
+def test_a_closed_stdout_is_exit_1_with_one_line():
+    """`vifs forces --json >&-` (fd 1 closed from the start) was exit 70, an AttributeError."""
+    proc = subprocess.run([sys.executable, "-m", "analysis.entry", "forces", "--json"],
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                          timeout=120, preexec_fn=lambda: os.close(1))
+    lines = proc.stderr.splitlines()
+    assert proc.returncode == 1 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith("vifs: error: cannot write to stdout")
 
 
 # ----------------------------------------------------------------------------------------------

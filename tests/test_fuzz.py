@@ -379,6 +379,7 @@ def test_the_fuzzed_checks_are_the_commands_own():
     assert "montecarlo_arguments(args)" in inspect.getsource(cli.cmd_montecarlo)
 
 
+
 # ----------------------------------------------------------------------------------------------
 # hostile inputs and files: each case refused as the README's exit codes say, with one line
 # that names the option or the key, before any work
@@ -393,6 +394,50 @@ def _refused(argv, *words, code=2):
     for w in words:
         assert w in lines[0], (w, lines[0])
     return lines[0]
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["simulate", "--sensors", "ocelli,ocelli"], ("--sensors", "ocelli named twice")),
+    (["fly", "--start", "roll=1,pitch=2,roll=3"], ("--start", "roll given twice")),
+    (["fly", "--mismatch", "mass=0.1,mass=0.2"], ("--mismatch", "mass given twice")),
+    (["fly", "--gust", "speed=1,speed=2"], ("--gust", "speed given twice")),
+    (["montecarlo", "--start-spread", "x=1,x=2"], ("--start-spread", "x given twice")),
+    (["forces", "--set", "wing.length_mm=10\nwing.area_mm2=20"], ("--set", "line break")),
+    (["forces", "--set", "wing.length_mm=10\rwing.area_mm2=20"], ("--set", "line break")),
+    (["forces", "--set", "wing.length_mm=" + "1" * 5000], ("--set", "wing.length_mm",
+                                                           "integer of more than 4300")),
+    (["terrain", "--compile"], ("--compile", "only with --guided")),
+    (["terrain", "--guided", "--height", "1e308"], ("--height", "at most 10")),
+    (["simulate", "--height", "1e308"], ("--height", "at most 10")),
+    (["sweep", "--vary", "wing.length_mm=9,10", "--eval", "forces", "--outputs",
+      "peak_torque_to_limit,vertical_force_to_weight,peak_torque_to_limit"],
+     ("--outputs", "peak_torque_to_limit named twice")),
+    (["sweep", "--vary", "wing.length_mm=٩,١٠"], ("--vary", "not ASCII")),
+    ([], ("no command given", "species, forces", "montecarlo", "vifs --help")),
+])
+def test_a_hostile_option_is_one_line_naming_it(argv, words, tmp_path):
+    _refused(argv + (["--out", str(tmp_path / "o")] if argv[:1] == ["sweep"] else []), *words)
+    assert not (tmp_path / "o").exists()  # refused before anything is written
+
+
+@pytest.mark.parametrize("command, option", NUMBER_OPTIONS)
+@pytest.mark.parametrize("digits", ["١٢", "５", "1٢"])
+def test_digits_of_other_scripts_are_no_number(command, option, digits):
+    """Python's float() and int() read '١٢' as 12 and the full-width '５' as 5; no option
+    does."""
+    value = f"{_KEYED[option][0]}={digits}" if option in _KEYED else digits
+    if option == "--vary":
+        value = f"wing.length_mm={digits},10"
+    extra = {"maneuver": ["--kind", "climb"], "fit-kinematics": ["drosophila_fry2005"],
+             "sweep": ["--vary", "wing.length_mm=9,10"] if option != "--vary" else [],
+             "simulate": ["--sensors", "ocelli"] if option == "--noise-seed" else []}
+    targets = {f"cmd_{c}": _checks_of(c) for c in
+               ("forces", "simulate", "trim", "stability", "terrain", "wingbeat", "maneuver",
+                "fly", "power_curve", "fit_kinematics")}
+    targets.update({"cmd_sweep": _study_checks(cli.sweep_arguments),
+                    "cmd_montecarlo": _study_checks(cli.montecarlo_arguments)})
+    with mock.patch.multiple(cli, **targets):
+        _refused([command, *extra.get(command, []), f"{option}={value}"], option)
 
 
 _LONG_NAME = "a" * 300 + ".json"  # past NAME_MAX (255): the OS refuses to look it up
@@ -716,3 +761,12 @@ def test_a_plan_is_read_where_each_writer_puts_it(tmp_path, layout):
     plan = load_plan(path)
     assert plan["kind"] == "climb"
     assert np.array_equal(plan["x"], result["x"]) and np.array_equal(plan["z"], result["z_rad"])
+
+
+def test_a_closed_stdout_is_exit_1_in_one_line(capsys):
+    """`vifs forces --json >&-`: Python starts with sys.stdout None (it was exit 70, an
+    AttributeError on flush)."""
+    with mock.patch.object(cli.sys, "stdout", None):
+        code = cli.main(["forces", "--json"])
+    err = capsys.readouterr().err.splitlines()
+    assert code == 1 and len(err) == 1 and "stdout" in err[0] and "closed" in err[0], err

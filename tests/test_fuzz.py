@@ -1,5 +1,7 @@
 """Property-based fuzzing (hypothesis) of what a user hands the tool: vehicle dictionaries and
-preset files, preset names, --set, and the CLI's number options.
+preset files, preset names, --set, and the CLI's number options; and, case by case, the hostile
+inputs and files (replay and plan files that are not one, names too long for the OS, integers
+too long for Python, digits of other scripts, a key given twice).
 
 The property is the CLI's promise: every input gives a result or one clean refusal. From Python
 that is an Insect or a ParameterError with a one-line message (and its field, where one field is

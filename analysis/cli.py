@@ -98,7 +98,10 @@ def parse_set(text: str) -> tuple[str, object]:
     key, raw = key.strip(), raw.strip()
     if not eq or not key:
         raise argparse.ArgumentTypeError(
-            f"{text!r} is not of the form SECTION.KEY=VALUE, e.g. wing.length_mm=12")
+            f"{_cut(text)!r} is not of the form SECTION.KEY=VALUE, e.g. wing.length_mm=12")
+    if "\n" in text or "\r" in text:  # TOML would read a second line as a second key
+        raise argparse.ArgumentTypeError(
+            f"{_cut(text)!r} holds a line break; expected one SECTION.KEY=VALUE per --set")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
@@ -107,6 +110,10 @@ def parse_set(text: str) -> tuple[str, object]:
         raise argparse.ArgumentTypeError(
             f"{key} = {_cut(raw)} is nested too deeply; expected a number, true/false, "
             "a list of 3 numbers or a name") from None
+    except ValueError:  # an integer of more digits than Python converts
+        raise argparse.ArgumentTypeError(
+            f"{key} = {_cut(raw)} is an integer of more than {sys.get_int_max_str_digits()} "
+            "digits; expected a number") from None
     return key, value
 
 
@@ -115,6 +122,23 @@ def _cut(text: str, limit: int = 40) -> str:
     its length (a 400-digit number stays one readable line)."""
     text = str(text)
     return text if len(text) <= limit else f"{text[:limit - 3]}... ({len(text)} characters)"
+
+
+def _float(text: str) -> float:
+    """float(text), of ASCII text only: Python's float() and int() also read the digits of
+    other scripts ('١٢') and full-width ones ('５'), which are not numbers on a command line.
+    Raises ValueError."""
+    if not text.isascii():
+        raise ValueError(f"{text!r} holds a character that is not ASCII")
+    return float(text)
+
+
+def _int(text: str) -> int:
+    """int(text), of ASCII text only (as _float). Raises ValueError, also for an integer of
+    more digits than Python converts."""
+    if not text.isascii():
+        raise ValueError(f"{text!r} holds a character that is not ASCII")
+    return int(text)
 
 
 def _check_key(key: str, option: str = "--set") -> None:
@@ -740,6 +764,10 @@ def cmd_stability(args) -> int:
 def cmd_terrain(args) -> int:
     from .terrain import plot_terrain, run_terrain, run_terrain_flapping
 
+    if args.compile and not args.guided:
+        raise UsageError("--compile: only with --guided (the guided body's wingbeat runs in "
+                         "CasADi's VM unless compiled; the flapping model's flight is always "
+                         "compiled)")
     ins = load_insect(args.species, args.set)
     require_thorax_kinematics(ins)  # before the work
     out = _out_dir(args.out)
@@ -855,8 +883,10 @@ def _key_values(option: str, text: str, known: dict) -> dict[str, float]:
         if not eq or key not in known:
             raise UsageError(f"{option}: {_cut(item.strip())!r} is not of the form KEY=VALUE "
                              f"with KEY one of {', '.join(known)}")
+        if key in out:  # the last would win without a word
+            raise UsageError(f"{option}: {key} given twice; expected each key once")
         try:
-            value = float(raw)
+            value = _float(raw)
         except ValueError:
             raise UsageError(f"{option}: {key} = {_cut(raw.strip())!r} is not a number; "
                              f"expected {known[key]}") from None
@@ -907,7 +937,7 @@ def _gust(text: str):
     axes = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
     text = text.strip()
     try:
-        speed = float(text)
+        speed = _float(text)
     except ValueError:
         pass
     else:
@@ -943,7 +973,7 @@ def _mismatch(text: str) -> dict[str, float]:
     from .closed_loop import MISMATCH_KEYS
 
     try:
-        x = float(text)
+        x = _float(text)
     except ValueError:
         kv = _key_values("--mismatch", text, {k: "a relative change, e.g. 0.1 for +10 %"
                                               for k in MISMATCH_KEYS})
@@ -1085,9 +1115,12 @@ def _fly_maneuver(args):
     from .closed_loop import ManeuverSpec
 
     if args.plan is not None:
-        if not Path(args.plan).is_file():
+        from ocp.tracking import load_plan
+
+        if not os.path.isfile(args.plan):  # False too for a name the OS cannot take
             raise UsageError(f"--plan: {_cut(args.plan)!r} is not a file; expected a "
                              "maneuver_KIND.json written by vifs maneuver --out")
+        load_plan(args.plan, label="--plan")  # before the work; a ParameterError names the key
         return ManeuverSpec(kind=args.maneuver or "plan", plan_file=args.plan,
                             plan_model=args.plan_model)
     if args.maneuver is None:
@@ -1150,9 +1183,15 @@ def _sensors(spec: str) -> list:
     from vifs_sym.sensors import make_sensors
 
     try:
-        return make_sensors(spec)
+        sensors = make_sensors(spec)
     except ValueError as e:  # make_sensors' refusal of the list, which names what it expects
         raise UsageError(str(e)) from e
+    names = [s.name for s in sensors]
+    twice = next((n for n in names if names.count(n) > 1), None)
+    if twice is not None:  # the model's outputs are named by the sensor
+        raise UsageError(f"--sensors {_cut(spec)!r}: {twice} named twice; expected each "
+                         "sensor once")
+    return sensors
 
 
 def _out_dir(path):
@@ -1314,6 +1353,9 @@ def _vary(texts: list[str]) -> dict:
     fields = {f"{f.section}.{f.key}": f for f in schema()}
     vary = {}
     for text in texts:
+        if not text.isascii():  # parse_vary's float() would read '١٠' (see _float)
+            raise UsageError(f"--vary: {_cut(text)!r} holds a character that is not ASCII; "
+                             "expected SECTION.KEY=A:B:N or SECTION.KEY=V1,V2,..")
         try:
             key, spec = parse_vary(text)
         except ValueError as e:
@@ -1475,34 +1517,129 @@ def cmd_montecarlo(args) -> int:
     return EXIT_OK
 
 
+# What a replay file (analysis.montecarlo.replay_record, written as worst/*.json) holds: each
+# key and the JSON type of its value; a task's start_*, mismatch_* and gust_* keys are numbers
+_REPLAY_KEYS = {"format": str, "species": str, "set": list, "setup": dict, "task": dict}
+_REPLAY_SETUP = {"feedback": str, "duration_s": float, "noise_scale": float}
+_REPLAY_TASK = {"task": int, "run": int, "controller": str, "seed": int}
+_REPLAY_GUST = ("gust_speed_m_s", "gust_heading_deg", "gust_start_s")
+
+
 def load_replay(path: str) -> tuple:
-    """(insect, Scenario) of a replay file of vifs montecarlo; UsageError names what is
-    wrong."""
-    import json
+    """(insect, Scenario) of a replay file of vifs montecarlo: checked against what
+    replay_record writes (_replay_schema), then by the checks of the options it replays
+    (--species and --set, --start, --gust, --mismatch, --noise, --duration, --seed), before
+    analysis.montecarlo.scenario_of rebuilds the run. One UsageError names the key."""
+    from vifs_sym.params import _read_json
 
-    from .montecarlo import REPLAY_FORMAT, scenario_of
+    from .montecarlo import scenario_of
 
-    p = Path(path)
-    if not p.is_file():
+    if not os.path.isfile(path):  # False too for a name the OS cannot take
         raise UsageError(f"--replay: {_cut(path)!r} is not a file; expected a worst/*.json of "
                          "vifs montecarlo")
-    try:
-        rec = json.loads(p.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise UsageError(f"--replay: {_cut(path)!r} is not JSON ({e})") from None
-    if not isinstance(rec, dict) or rec.get("format") != REPLAY_FORMAT:
-        raise UsageError(f"--replay: {_cut(path)!r} has format "
-                         f"{rec.get('format') if isinstance(rec, dict) else None!r}; expected "
-                         f"{REPLAY_FORMAT!r} (a worst/*.json of vifs montecarlo)")
-    ins = load_insect(rec["species"], [tuple(s) for s in rec["set"]])
+    rec = _read_json(Path(path), "--replay", expected="a worst/*.json of vifs montecarlo")
+
+    def refuse(key: str, what: str):
+        return UsageError(f"--replay: {_cut(path)!r}: {key} {what}")
+
+    _replay_schema(rec, refuse)
+    try:  # as --species and --set
+        ins = load_insect(rec["species"], [tuple(item) for item in rec["set"]])
+        require_thorax_kinematics(ins)
+    except (UsageError, ParameterError) as e:
+        raise refuse("species, set", f"are not usable: {e}") from None
+    _replay_options(ins, rec["task"], rec["setup"], refuse)
     try:
         sc = scenario_of(rec["task"], rec["setup"])
-        sc.check()
-    except (KeyError, TypeError, ValueError) as e:
-        raise UsageError(f"--replay: {_cut(path)!r}: the run is not usable ({e})") from None
-    if not all(math.isfinite(v) for v in sc.start.values()):
-        raise UsageError(f"--replay: {_cut(path)!r}: the start is not finite")
+        sc.check()  # the controller and the feedback
+    except ValueError as e:
+        raise refuse("task", f"is not usable: {e}") from None
     return ins, sc
+
+
+def _replay_schema(rec, refuse) -> None:
+    """A replay record's keys and the types of their values, as replay_record writes them."""
+    from .montecarlo import REPLAY_FORMAT
+
+    if not isinstance(rec, dict):
+        raise refuse("the file", f"holds a {type(rec).__name__}; expected a JSON object (a "
+                                 "worst/*.json of vifs montecarlo)")
+    if rec.get("format") != REPLAY_FORMAT:
+        raise refuse("format", f"= {_cut(repr(rec.get('format')))}; expected "
+                               f"{REPLAY_FORMAT!r}")
+    _replay_keys(rec, "", _REPLAY_KEYS, ("row",), refuse)  # row: the table's, for reference
+    setup, task = rec["setup"], rec["task"]
+    # setup's species and sets: the study's, which the record's species and set repeat
+    _replay_keys(setup, "setup.", _REPLAY_SETUP, ("species", "sets"), refuse)
+    numbers = [k for k in task if k.startswith(("start_", "mismatch_")) or k in _REPLAY_GUST]
+    _replay_keys(task, "task.", {**_REPLAY_TASK, **dict.fromkeys(numbers, float)}, (), refuse)
+    missing = [k for k in _REPLAY_GUST if k not in task]
+    if missing and len(missing) < len(_REPLAY_GUST):
+        raise refuse(f"task.{missing[0]}", f"is missing; expected {', '.join(_REPLAY_GUST)} "
+                                           "together")
+    for i, item in enumerate(rec["set"]):
+        if not (isinstance(item, list) and len(item) == 2 and isinstance(item[0], str)):
+            raise refuse(f"set[{i}]", f"= {_cut(repr(item))}; expected [\"SECTION.KEY\", "
+                                      "VALUE]")
+
+
+def _replay_options(ins, task: dict, setup: dict, refuse) -> None:
+    """The replayed numbers through the checks of the options they replay, each given the
+    option's text for the value (repr: the same float back)."""
+    from .closed_loop import Scenario
+    from .montecarlo import GUST_DURATION
+
+    def options(prefix: str) -> str:  # the task's values as the option's K=V,... text
+        return ",".join(f"{k[len(prefix):]}={v!r}" for k, v in task.items()
+                        if k.startswith(prefix))
+
+    def duration(text: str):  # vifs fly's --duration: the number, then the flight's memory
+        _check_flight_size(ins, _positive(text), Scenario.steps_per_beat)
+
+    gust = (f"speed={task['gust_speed_m_s']!r},start={task['gust_start_s']!r},"
+            f"duration={GUST_DURATION!r}" if "gust_speed_m_s" in task else "")
+    for key, check, text in (("task.start_*", _start, options("start_")),
+                             ("task.mismatch_*", _mismatch, options("mismatch_")),
+                             ("task.gust_*", _gust, gust),
+                             ("setup.noise_scale", _noise_scale, repr(setup["noise_scale"])),
+                             ("setup.duration_s", duration, repr(setup["duration_s"])),
+                             ("task.seed", _positive_int(0), repr(task["seed"]))):
+        try:
+            if text:
+                check(text)
+        except (UsageError, argparse.ArgumentTypeError) as e:
+            raise refuse(key, f"is not usable: {e}") from None
+    if gust and task["gust_speed_m_s"] < 0:  # a Monte Carlo gust's peak: its heading its way
+        raise refuse("task.gust_speed_m_s", f"= {task['gust_speed_m_s']!r}; expected a peak "
+                                            "speed >= 0 m/s (gust_heading_deg gives its way)")
+
+
+def _replay_keys(record: dict, where: str, keys: dict, optional: tuple, refuse) -> None:
+    """Every key of `keys` in `record`, of its type (float: a finite number; int: one >= 0),
+    and no other key but the `optional` ones."""
+    for key in record:
+        if key not in keys and key not in optional:
+            raise refuse(f"{where}{_cut(key)}", f"is not a key of a replay file; expected "
+                                                f"{', '.join(keys)}")
+    names = {str: "a string", list: "a list", dict: "an object", int: "an integer >= 0",
+             float: "a finite number"}
+    for key, kind in keys.items():
+        if key not in record:
+            raise refuse(f"{where}{key}", f"is missing; expected {names[kind]}")
+        v = record[key]
+        if kind in (int, float):
+            ok = isinstance(v, int | float) and not isinstance(v, bool)
+            if ok and kind is int:
+                ok = isinstance(v, int) and v >= 0
+            elif ok:
+                try:
+                    ok = math.isfinite(v)
+                except OverflowError:  # an integer past any float
+                    ok = False
+        else:
+            ok = isinstance(v, kind)
+        if not ok:
+            raise refuse(f"{where}{key}", f"= {_cut(repr(v))}; expected {names[kind]}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1514,7 +1651,7 @@ def _positive_int(minimum: int, maximum: int | None = None, why: str = ""):
     protects (time or memory), in the message that refuses a larger one."""
     def parse(text: str) -> int:
         try:
-            n = int(text)
+            n = _int(text)
         except ValueError:  # also an integer of more than 4300 digits
             raise argparse.ArgumentTypeError(f"{_cut(text)!r} is not an integer") from None
         if n < minimum:
@@ -1533,7 +1670,7 @@ def _number(accept, expected: str):
     """argparse type: a finite float that accept(x) takes; else one line with `expected`."""
     def parse(text: str) -> float:
         try:
-            x = float(text)
+            x = _float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{_cut(text)!r} is not a number; expected "
                                              f"{expected}") from None
@@ -1545,6 +1682,14 @@ def _number(accept, expected: str):
 
 
 _positive = _number(lambda x: x > 0, "a finite number > 0")
+# The highest start above the ground (m): the optic flow that a sensor sees falls as 1 / height,
+# at 10 m to 1 % of its value at the default 10 cm; past that a height only loses digits
+# (1e308 m gave a clearance of "inf cm")
+MAX_HEIGHT = 10.0
+_height = _number(lambda x: 0 < x <= MAX_HEIGHT, f"a height in m, > 0 and at most {MAX_HEIGHT:g}")
+# --noise of vifs fly, and of a replay's noise scale
+_noise_scale = _number(lambda x: 0 <= x <= 1000, "a number from 0 to 1000, a multiple of the "
+                                                 "noise levels the filter is tuned for")
 
 
 # Upper bounds of the size options, each with what it protects. Measured on the 2-core
@@ -1586,12 +1731,12 @@ def _speeds(text: str) -> list[float]:
     try:
         if ":" in text:
             a, b, n = text.split(":")
-            n = int(n)
+            n = _int(n)
             if not 2 <= n <= 200:
                 raise ValueError
-            values = np.linspace(float(a), float(b), n).tolist()
+            values = np.linspace(_float(a), _float(b), n).tolist()
         else:
-            values = [float(v) for v in text.split(",")]
+            values = [_float(v) for v in text.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"{_cut(text)!r} is not usable; expected A:B:N (2 to 200 speeds from A to B, m/s) "
@@ -1724,9 +1869,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-seed", type=_positive_int(0), default=None, metavar="SEED",
                    help="add each sensor's measurement noise, reproducibly for SEED (>= 0; "
                         "needs --sensors)")
-    p.add_argument("--height", type=_positive, default=0.1, metavar="M",
-                   help="initial height above the (flat) ground in m (default 0.1), which the "
-                        "optic-flow sensor sees")
+    p.add_argument("--height", type=_height, default=0.1, metavar="M",
+                   help="initial height above the (flat) ground in m (default 0.1, at most "
+                        f"{MAX_HEIGHT:g}), which the optic-flow sensor sees")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write wingbeat.png (reference Fig. 7 over the last two wingbeats), "
                         "trajectory.png, simulation.npz (t, x, y, state_names, output_names) and "
@@ -1801,12 +1946,13 @@ def build_parser() -> argparse.ArgumentParser:
         "at this speed, and below ~0.02 m/s the default texture's flow no longer falls with "
         "height; 10 m/s is past any insect's top speed"),
                    help="forward speed in m/s (default 0.5; 0.05 to 10)")
-    p.add_argument("--height", type=_positive, default=0.10, metavar="M",
-                   help="starting height in m (default 0.10)")
+    p.add_argument("--height", type=_height, default=0.10, metavar="M",
+                   help=f"starting height in m (default 0.10, at most {MAX_HEIGHT:g})")
     p.add_argument("--guided", action="store_true",
                    help="fly the kinematic guided body, not the flapping model")
     p.add_argument("--compile", action="store_true",
-                   help="with --guided: compile the wingbeat to C (a few seconds; the VM is "
+                   help="with --guided (refused without it: the flapping model's flight is "
+                        "always compiled): compile the wingbeat to C (a few seconds; the VM is "
                         "faster for one run)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write terrain.png (profile and height; flow and thresholds) and "
@@ -1936,10 +2082,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "and a thorax of X less quality factor; or give relative changes as "
                         "mass=..,inertia=..,quality_factor=..,resonance=.. (the resonance "
                         "only by name: 10 %% off it the blowfly cannot hover)")
-    p.add_argument("--noise", type=_number(
-        lambda x: 0 <= x <= 1000, "a number from 0 to 1000, a multiple of the noise levels the "
-                                  "filter is tuned for"),
-                   default=1.0, metavar="SCALE",
+    p.add_argument("--noise", type=_noise_scale, default=1.0, metavar="SCALE",
                    help="sensor noise, as a multiple of the levels the filter is tuned for "
                         "(default 1; 0 for none; at most 1000)")
     p.add_argument("--seed", type=_positive_int(0), default=0, metavar="N",
@@ -1952,6 +2095,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_fly, replayed_defaults={k: p.get_default(k) for k in _REPLAYED})
 
     _add_study_commands(sub, common)
+    parser.commands = list(sub.choices)  # what bare `vifs` lists
     return parser
 
 
@@ -2100,13 +2244,15 @@ def _main(argv: list[str] | None) -> int:
     args = None
 
     def debug() -> bool:  # before the arguments are parsed, look for the flag itself
-        return args.debug if args is not None else "--debug" in argv
+        return getattr(args, "debug", False) if args is not None else "--debug" in argv
 
     try:
         args = parser.parse_args(argv)
         if args.command is None:
-            parser.print_help(sys.stderr)
-            return EXIT_USAGE
+            parser.error(f"no command given; expected one of {', '.join(parser.commands)}")
+        if sys.stdout is None:  # started with fd 1 closed: the output has nowhere to go
+            return _error("cannot write to stdout: it is closed; expected an open standard "
+                          "output (a terminal, a file or a pipe)", EXIT_WRITE, debug())
         if args.json:
             with _stdout_only_for_python():
                 return args.func(args)

@@ -368,10 +368,14 @@ def test_bad_toml_file_is_bad_input(capsys, tmp_path):
     assert code == 2 and out == "" and len(err.splitlines()) == 1
 
 
-def test_no_subcommand_prints_help_and_exits_2(capsys):
+def test_no_subcommand_is_one_line_listing_the_commands_and_exits_2(capsys):
+    """Bare `vifs` is bad input like any other: one line (the commands, and where the help
+    is), not the whole help."""
     code, out, err = run(capsys)
     assert code == 2 and out == ""
-    assert "usage: vifs" in err and "simulate" in err and "forces" in err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("vifs: error: no command given")
+    assert "simulate" in err and "forces" in err and "montecarlo" in err and "vifs --help" in err
 
 
 @pytest.mark.parametrize("argv", [(), ("species",), ("forces",), ("simulate",)])
@@ -420,6 +424,62 @@ def test_installed_console_script():
     bad = subprocess.run([exe, "forces", "--set", "wing.length_mm=-1"], capture_output=True,
                          text=True, timeout=120)
     assert bad.returncode == 2 and bad.stdout == "" and len(bad.stderr.splitlines()) == 1
+
+
+def test_the_console_script_loads_the_cli_behind_its_interrupt_handling():
+    """pyproject.toml's `vifs` is analysis.entry:main, which imports no more than the standard
+    library before it catches Ctrl-C, and says what analysis.cli says of one."""
+    from analysis import cli, entry
+
+    scripts = tomllib.loads(Path(__file__).parents[1].joinpath("pyproject.toml").read_text())
+    assert scripts["project"]["scripts"]["vifs"] == "analysis.entry:main"
+    line, code = cli._stopped(signal.SIGINT)
+    assert entry.INTERRUPTED == (f"{cli.PROG}: {line}", code)
+
+
+# Python that blocks in the import of NumPy (the first heavy module analysis.cli imports) until
+# a signal comes, after saying so on stdout; then runs the given entry
+_IMPORT_BLOCKED = """
+import sys, time
+class Blocked:
+    def find_spec(self, name, path=None, target=None):
+        if name == "numpy":
+            print("importing", flush=True)
+            time.sleep(120)
+        return None
+sys.meta_path.insert(0, Blocked())
+sys.argv = ["vifs", "forces", "--json"]
+from {module} import main
+sys.exit(main())
+"""
+
+
+def test_ctrl_c_while_the_program_loads_is_the_interrupt_line_not_a_traceback():
+    """SIGINT in the first second (analysis.cli importing NumPy and CasADi) was a Python
+    traceback; through the console script's entry it is 'vifs: interrupted', exit 130."""
+    for module, expected in (("analysis.entry", 130), ("analysis.cli", None)):
+        proc = subprocess.Popen([sys.executable, "-c", _IMPORT_BLOCKED.format(module=module)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert proc.stdout.readline() == "importing\n"
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=60)
+        finally:
+            proc.kill()
+        if expected is None:  # the cli module alone cannot catch it: what the entry is for
+            assert "Traceback" in err and "KeyboardInterrupt" in err
+        else:
+            assert (proc.returncode, out, err) == (expected, "", "vifs: interrupted\n")
+
+
+def test_a_closed_stdout_is_exit_1_with_one_line():
+    """`vifs forces --json >&-` (fd 1 closed from the start) was exit 70, an AttributeError."""
+    proc = subprocess.run([sys.executable, "-m", "analysis.entry", "forces", "--json"],
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                          timeout=120, preexec_fn=lambda: os.close(1))
+    lines = proc.stderr.splitlines()
+    assert proc.returncode == 1 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith("vifs: error: cannot write to stdout")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -516,6 +576,11 @@ def test_maneuver_json_reaches_the_target_and_saves(capsys, tmp_path):
                                                      "velocity_m_per_s", "rate_rad_per_s"}
     assert (tmp_path / "maneuver_hop.png").stat().st_size > 0
     assert json.loads((tmp_path / "maneuver_hop.json").read_text())["kind"] == "hop"
+    from ocp.tracking import load_plan  # what vifs fly --plan reads of the file
+
+    plan = load_plan(tmp_path / "maneuver_hop.json")
+    assert plan["kind"] == "hop"
+    assert np.array_equal(plan["x"], m["x"]) and np.array_equal(plan["z"], m["z_rad"])
 
 
 def test_maneuver_that_cannot_be_flown_exits_4_and_bad_size_2(capsys):

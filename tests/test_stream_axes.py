@@ -153,6 +153,16 @@ def test_the_advance_ratio_is_the_airspeeds_whatever_poses_it(bee):
     np.testing.assert_allclose(both.stream_force, by_speed.stream_force, rtol=1e-12)
 
 
+def test_a_wing_that_does_not_move_has_no_finite_advance_ratio(capsys):
+    """A stroke of 0 deg has no tip speed: J = U / 0 is infinite in a stream (null in the JSON)
+    and 0 in still air; it was a ZeroDivisionError (exit 70)."""
+    assert main(["forces", "--set", "kinematics.stroke_amplitude_deg=0", "--speed", "1",
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["advance_ratio"] is None
+    assert main(["forces", "--set", "kinematics.stroke_amplitude_deg=0", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["advance_ratio"] == 0
+
+
 @pytest.mark.parametrize("wind", [(0.0, 0.0, 0.0), (-1.5, 0.0, -1.0), (0.5, 0.0, 1.0)])
 def test_a_pitched_body_in_a_stream_in_its_symmetry_plane_has_no_side_force(bee, wind):
     """(d) Mirror-symmetric kinematics (the preset's, no deviation) and a stream in the body's

@@ -37,8 +37,12 @@ def forward_flight(insect: Insect, speed: float) -> Insect:
 def advance_ratio(insect: Insect, speed: float, amplitude: float) -> float:
     """Ellington's advance ratio J = U / (2 Phi f R): the free stream's speed U (m/s, the
     magnitude of the air's velocity relative to the vehicle, whatever its source) over the mean
-    wing-tip speed of a stroke of peak-to-peak amplitude Phi (rad)."""
-    return float(speed / (2 * amplitude * insect.kinematics.frequency * insect.wing.length))
+    wing-tip speed of a stroke of peak-to-peak amplitude Phi (rad). A wing that does not
+    move (Phi = 0) has no tip speed: J is infinite in a stream and 0 without one."""
+    tip_speed = 2 * amplitude * insect.kinematics.frequency * insect.wing.length
+    if tip_speed == 0:
+        return math.inf if speed > 0 else 0.0
+    return float(speed / tip_speed)
 
 
 def stream_axes(air_velocity, heading: float = 0.0) -> np.ndarray:

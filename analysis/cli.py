@@ -554,13 +554,27 @@ def format_stability(rep) -> str:
         lines.append("")
     lines.append("Floquet multipliers of the full flapping model vs exp(lambda T) of the "
                  "averaged one:")
+    disagree = []
     for c in rep.floquet.comparison:
         lam, mu = c["averaged_lambda"], c["floquet_multiplier"]
+        verdict = (f"both {c['floquet_stability']}" if c["stability_agrees"] else
+                   f"DISAGREE: averaged {c['averaged_stability']}, full "
+                   f"{c['floquet_stability']} (|mu| {math.hypot(*mu):.3f})")
         lines.append(f"  {c['subsystem'][:3]}  lambda {lam[0]:9.3f}{lam[1]:+9.3f}j -> "
                      f"exp(lambda T) "
                      f"{c['exp_lambda_T'][0]:.5f}{c['exp_lambda_T'][1]:+.5f}j   mu "
                      f"{mu[0]:.5f}{mu[1]:+.5f}j   rel. diff of mu-1 "
-                     f"{c['relative_difference_of_mu_minus_1']:.3f}")
+                     f"{c['relative_difference_of_mu_minus_1']:.3f}   {verdict}")
+        if not c["stability_agrees"] and (lam[1] >= 0):  # a complex pair counts once
+            disagree.append(f"{c['subsystem']} lambda {lam[0]:.3g}{lam[1]:+.3g}j")
+    if disagree:
+        lines += ["", *textwrap.wrap(
+            f"The two models disagree on the stability of {len(disagree)} mode"
+            f"{'s' if len(disagree) > 1 else ''} ({'; '.join(disagree)}): the full flapping "
+            "model's Floquet multiplier is the one to believe; averaging misses what happens "
+            "within a wingbeat (docs/stability.md).", 100)]
+    else:
+        lines += ["", "The two models agree on the stability of every mode."]
     return "\n".join(lines)
 
 

@@ -67,6 +67,17 @@ ONBOARD_SENSORS = "ocelli,compass,halteres,optic_flow"
 APPLIED = ["u_stroke_l", "u_rotation_l", "u_stroke_r", "u_rotation_r"]
 # a start's deviations in the units a person quotes for each state: name -> (SI per unit, unit)
 # (vifs fly --start, vifs montecarlo --start-spread)
+# the SI unit of each state a start, an error or an estimate names, as JSON keys carry it
+STATE_SI = {**dict.fromkeys(("roll", "pitch", "yaw"), "rad"), **dict.fromkeys("xyz", "m"),
+            **dict.fromkeys(("vx", "vy", "vz"), "m_s"),
+            **dict.fromkeys(("wx", "wy", "wz"), "rad_s")}
+
+
+def si_keyed(values: dict) -> dict:
+    """{"roll": 0.26} -> {"roll_rad": 0.26}: each state's value keyed with its SI unit."""
+    return {f"{k}_{STATE_SI[k]}": v for k, v in values.items()}
+
+
 START_UNITS = {**{n: (math.pi / 180, "deg") for n in ("roll", "pitch", "yaw")},
                **{n: (1e-3, "mm") for n in ("x", "y", "z")},
                **{n: (1e-2, "cm/s") for n in ("vx", "vy", "vz")},
@@ -120,7 +131,8 @@ class ManeuverSpec:
             raise ValueError(f"maneuver beats = {self.beats}; expected >= 1 wingbeat")
 
     def to_dict(self) -> dict:
-        return {"kind": self.kind, "size": self.size, "beats": self.beats,
+        size = f"size_{'rad' if self.kind == 'yaw' else 'm'}"  # the planner's SI unit
+        return {"kind": self.kind, size: self.size, "beats": self.beats,
                 "plan_file": self.plan_file, "projection": self.projection,
                 "plan_model": self.plan_model}
 
@@ -243,8 +255,8 @@ class Scenario:
     def to_dict(self) -> dict:
         return {"controller": self.controller, "design": self.design,
                 "feedback": self.feedback, "duration_s": self.duration,
-                "start": dict(self.start), "seed": self.seed, "height_m": self.height,
-                "mismatch": dict(self.mismatch), "noise_scale": self.noise_scale,
+                "start": si_keyed(self.start), "seed": self.seed, "height_m": self.height,
+                "mismatch_relative": dict(self.mismatch), "noise_scale": self.noise_scale,
                 "gust": None if self.gust is None else {
                     "speed_m_s": self.gust.speed, "direction": list(self.gust.direction),
                     "start_s": self.gust.start, "duration_s": self.gust.duration},
@@ -310,7 +322,8 @@ class FlightResult:
             out["traces"] = {
                 "t_s": lg.t.tolist(),
                 "body_states": BODY.names,
-                "x": lg.x[:, lg.body].tolist(),
+                "body_state_units": [STATE_SI[n] for n in BODY.names],
+                "x_si": lg.x[:, lg.body].tolist(),
                 "axes": AXES, "v_rad": lg.v.tolist(),
                 "torque_commanded_peak_Nm": lg.torque_commanded.tolist(),
                 "torque_applied_peak_Nm": lg.torque_applied.tolist(),
@@ -609,7 +622,7 @@ def summarize(loop: ClosedLoop, lg: FlightLog, wall: float, diverged: str | None
         "saturated_time_s": float(lg.saturated.sum() * T),
         "clipped_commands": int(lg.clipped.sum()),
         "mean_power_W": float(lg.power.mean()) if lg.power.size else None,
-        "estimation_rms": est,
+        "estimation_rms": si_keyed(est),
         "wall_s": wall, "real_time_factor": float(simulated / wall) if wall > 0 else None,
         "controller_median_s": float(np.median(ctime)) if ctime.size else None,
         "controller_p99_s": float(np.percentile(ctime, 99)) if ctime.size else None,

@@ -20,7 +20,7 @@ from ocp.design import AXES
 from ocp.exact_plan import sqp_outcome
 from vifs_sym.body import BODY
 
-from .closed_loop import ATTITUDE_TOL, POSITION_TOL, VELOCITY_TOL, FlightResult
+from .closed_loop import ATTITUDE_TOL, POSITION_TOL, STATE_SI, VELOCITY_TOL, FlightResult
 from .plots import LEFT, RIGHT, _figure
 
 
@@ -135,11 +135,11 @@ def format_flight(r: FlightResult) -> str:
         lines += _tracking_lines(s)
     if s["estimation_rms"]:
         e = s["estimation_rms"]
-        parts = [f"{n} {math.degrees(v):.2f} deg" for n, v in e.items()
-                 if n in ("roll", "pitch", "yaw")]
-        parts += [f"{n} {v * 100:.2f} cm/s" for n, v in e.items() if n in ("vx", "vy", "vz")]
-        parts += [f"{n} {v:.3f} rad/s" for n, v in e.items() if n in ("wx", "wy", "wz")]
-        parts += [f"{n} {v * 1e3:.2f} mm" for n, v in e.items() if n in ("x", "y", "z")]
+        shown = {"rad": (math.degrees(1), ".2f", "deg"), "m_s": (100, ".2f", "cm/s"),
+                 "rad_s": (1, ".3f", "rad/s"), "m": (1e3, ".2f", "mm")}
+        parts = [f"{n} {e[f'{n}_{u}'] * k:{fmt}} {unit}"
+                 for u, (k, fmt, unit) in shown.items()
+                 for n, unit_of_n in STATE_SI.items() if unit_of_n == u and f"{n}_{u}" in e]
         lines.append("estimation    RMS error " + ", ".join(parts))
     med, p99 = s["controller_median_s"], s["controller_p99_s"]
     if med is None or not math.isfinite(med):  # the compiled loop: inside the C, not timed

@@ -91,7 +91,20 @@ class FloquetResult:
         return {"period_s": self.period, "longitudinal_lateral_leak": self.block_leak,
                 "multipliers": [[m.real, m.imag] for m in self.multipliers],
                 "averaged_exp_lambda_T": [[m.real, m.imag] for m in self.predicted],
-                "comparison": self.comparison}
+                "comparison": self.comparison,
+                # entries (a complex pair is two) where the two models call a mode differently
+                "stability_disagreements": sum(not c["stability_agrees"]
+                                               for c in self.comparison)}
+
+
+def verdicts(lam: complex, mu: complex) -> dict:
+    """Whether the averaged model (Re lambda < 0) and the full one (|mu| < 1) call a mode
+    stable, and whether they agree: the two can differ where averaging fails (a fast roll
+    mode, docs/stability.md), and the full model's multiplier is the one to believe."""
+    averaged = "stable" if lam.real < 0 else "unstable"
+    full = "stable" if abs(mu) < 1 else "unstable"
+    return {"averaged_stability": averaged, "floquet_stability": full,
+            "stability_agrees": averaged == full}
 
 
 def monodromy(insect: vs.Insect, orbit: PeriodicOrbit) -> np.ndarray:
@@ -130,6 +143,7 @@ def floquet(insect: vs.Insect, orbit: PeriodicOrbit, lin: Linearization) -> Floq
                 "relative_difference_of_mu_minus_1": float(abs(mu[j] - pred)
                                                            / max(abs(pred - 1), 1e-12)),
                 "lambda_T": float(abs(lam[k]) * T),
+                **verdicts(lam[k], mu[j]),
             })
         mus.append(mu)
         preds.append(np.exp(lam * T))

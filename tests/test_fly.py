@@ -191,7 +191,7 @@ def test_fly_json_and_out(capsys, tmp_path):
     assert json.loads((tmp_path / "flight.json").read_text())["summary"] == s
     with np.load(tmp_path / "flight.npz") as data:
         assert data["x"].shape[0] == 31 and data["v"].shape == (30, 6)
-        np.testing.assert_allclose(data["x"][:, :12], tr["x"])
+        np.testing.assert_allclose(data["x"][:, :12], tr["x_si"])
 
 
 @pytest.fixture

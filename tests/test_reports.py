@@ -85,3 +85,29 @@ def test_simulation_figures_give_height_and_velocity_their_own_panels(tmp_path, 
     labels = [ax.get_ylabel() for ax in fig.axes]
     assert len(fig.axes) == 4 and any("height" in lb for lb in labels)
     assert any("velocity" in lb for lb in labels)
+
+
+def test_stability_says_where_the_two_models_disagree(capsys):
+    """The bumblebee at 1 m/s: a lateral mode the averaged model calls stable (lambda -2.3)
+    has a Floquet multiplier over 1; the text and the JSON say so for that mode, and only
+    there (each verdict as its own numbers read: Re lambda < 0, |mu| < 1)."""
+    import json
+
+    argv = ["stability", "--species", "bumblebee", "--speed", "1"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert main([*argv, "--json"]) == 0
+    comp = json.loads(capsys.readouterr().out)["floquet"]["comparison"]
+    for c in comp:
+        averaged_stable = c["averaged_lambda"][0] < 0
+        full_stable = np.hypot(*c["floquet_multiplier"]) < 1
+        assert c["stability_agrees"] == (averaged_stable == full_stable)
+    odd = [c for c in comp if not c["stability_agrees"]]
+    assert len(odd) == 1 and odd[0]["subsystem"] == "lateral"
+    assert odd[0]["averaged_lambda"][0] == pytest.approx(-2.32, abs=0.01)
+    lines = [ln for ln in text.splitlines() if ln.lstrip().startswith(("lon ", "lat "))]
+    assert len(lines) == len(comp)
+    assert [("DISAGREE: averaged stable, full unstable" in ln) for ln in lines] == [
+        not c["stability_agrees"] for c in comp]
+    assert "disagree on the stability of 1 mode (lateral lambda -2.32" in " ".join(
+        text.split())

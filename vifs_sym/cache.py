@@ -41,6 +41,7 @@ import shutil
 import signal
 import stat
 import subprocess
+import sys
 import tempfile
 import time
 import warnings
@@ -433,6 +434,9 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O3",),
             try:
                 if cc is None:
                     raise FileNotFoundError("no C compiler found (set CC, or install gcc)")
+                if len(source) > 100_000:  # seconds of gcc (~50 kB/s): say why nothing moves
+                    print(f"vifs_sym: compiling {name} to C (once; about "
+                          f"{len(source) / 5e4:.0f} s)", file=sys.stderr, flush=True)
                 build(command, source, name, library)
             except (OSError, subprocess.CalledProcessError) as e:
                 detail = (getattr(e, "stderr", "") or str(e)).strip()[:200]

@@ -300,6 +300,26 @@ def format_run(s: fz.RunSummary) -> str:
     return "\n".join(lines)
 
 
+# what each sensor's raw outputs are in (the sensor modules' docstrings)
+_SENSOR_UNITS = {"Ocelli": "sky luminance (y1 ~ roll, y2 ~ pitch)", "Compass": "V",
+                 "HalteresSensor": "rad/s (with the wingbeat's bias)",
+                 "OpticFlow": "luminance^2 (not a velocity)"}
+
+
+def format_sensors(result, sensors) -> str:
+    """Per sensor, each of its main outputs over the run: first and last value, min, mean and
+    max (the whole traces are in simulation.npz and sensors.png)."""
+    lines = [f"sensor outputs over the run{'':17s}{'first':>11s}{'last':>11s}{'min':>11s}"
+             f"{'mean':>11s}{'max':>11s}"]
+    for s in sensors:
+        lines.append(f"  {s.name}, in {_SENSOR_UNITS.get(type(s).__name__, 'its own units')}")
+        for n in s.primary_outputs():
+            y = np.asarray(result.o(n), float)
+            lines.append(f"    {n:40s}" + "".join(_num(v, "11.4g") for v in (
+                y[0], y[-1], y.min(), y.mean(), y.max())))
+    return "\n".join(lines)
+
+
 # ----------------------------------------------------------------------------------------------
 # Subcommands
 
@@ -436,6 +456,8 @@ def cmd_simulate(args) -> int:
     written = [] if out is None else _write_simulation(out, result, ins, sensors, record,
                                                           model.environment)
     text = format_run(summary)
+    if sensors:
+        text += "\n\n" + format_sensors(result, sensors)
     if written:
         text += "\n\nwrote " + ", ".join(str(p) for p in written)
     _emit(args, record, text)

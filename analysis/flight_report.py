@@ -24,8 +24,48 @@ from .closed_loop import ATTITUDE_TOL, POSITION_TOL, STATE_SI, VELOCITY_TOL, Fli
 from .plots import LEFT, RIGHT, _figure
 
 
-def _ms(x):
-    return None if x is None else f"{x * 1e3:.0f} ms"
+def _signed(v: float, fmt: str = "+g") -> str:
+    """v with its sign, but never "-0": a value that rounds to zero reads +0."""
+    text = f"{v:{fmt}}"
+    return text.replace("-", "+", 1) if float(text) == 0 else text
+
+
+def _when(t: float | None, tracking: bool) -> str:
+    """When a tolerance was reached for good: 'after 453 ms', 'from the start' where it held
+    at every wingbeat boundary, 'not by the end'."""
+    if t is None:
+        return "not by the end"
+    if t == 0:
+        return "throughout" if tracking else "from the start"
+    return f"after {t * 1e3:.0f} ms"
+
+
+# how a mismatch's names read (closed_loop.MISMATCH_KEYS: relative changes)
+_MISMATCH_LABELS = {"mass": "mass", "inertia": "inertia",
+                    "quality_factor": "thorax quality factor", "resonance": "thorax resonance"}
+
+
+def _mismatch_text(mismatch: dict) -> str:
+    return ", ".join(f"{_MISMATCH_LABELS.get(k, k)} {_signed(v * 100, '+.3g')} %"
+                     for k, v in mismatch.items())
+
+
+def _recovered_line(s: dict, sc, T: float) -> str:
+    """Whether it recovered, what that means, and where the position was left out of it."""
+    tracking = "plan" in s
+    criteria = (f"attitude < {math.degrees(ATTITUDE_TOL):g} deg and velocity < "
+                f"{VELOCITY_TOL * 100:g} cm/s " + ("of the plan " if tracking else "")
+                + "at every wingbeat boundary to the end")
+    rec = s["recovery_time_s"]
+    if rec is None:
+        return f"recovered: no ({criteria}: not reached)"
+    when = _when(rec, tracking) + (f" ({rec / T:.0f} wingbeats)" if rec > 0 else "")
+    line = f"recovered: yes, {when}: {criteria}"
+    off = s["final_position_error_m"]
+    if off > POSITION_TOL:
+        line += (f"; the position is not part of it ({off * 1e3:.1f} mm off at the end"
+                 + (": nothing onboard measures it)" if sc.feedback == "onboard" else ")"))
+    return line
 
 
 def _why_not(s: dict, sc) -> list[str]:
@@ -90,9 +130,9 @@ def _tracking_lines(s: dict) -> list[str]:
 def format_flight(r: FlightResult) -> str:
     s, sc = r.summary, r.scenario
     T = r.design.period
-    start = ", ".join(f"{k} {math.degrees(v):+g} deg" if k in ("roll", "pitch", "yaw") else
-                      f"{k} {v * 1e3:+g} mm" if k in ("x", "y", "z") else f"{k} {v:+g}"
-                      for k, v in sc.start.items()) or "on the orbit"
+    start = ", ".join(f"{k} {_signed(math.degrees(v))} deg" if k in ("roll", "pitch", "yaw")
+                      else f"{k} {_signed(v * 1e3)} mm" if k in ("x", "y", "z")
+                      else f"{k} {_signed(v)}" for k, v in sc.start.items()) or "on the orbit"
     lines = [
         f"{r.insect}: closed-loop "
         + (f"tracking of a planned {s['plan']['kind']}" if "plan" in s else "hover recovery")
@@ -102,22 +142,21 @@ def format_flight(r: FlightResult) -> str:
         f"full flapping model with actuators and the wing-trajectory generator, "
         f"{sc.steps_per_beat} RK4 steps per wingbeat; start: {start}"
         + (f"; gust {sc.gust.speed:g} m/s" if sc.gust else "")
-        + (f"; mismatch {sc.mismatch}" if sc.mismatch else ""),
+        + (f"; mismatch: {_mismatch_text(sc.mismatch)}" if sc.mismatch else ""),
         "",
     ]
     if r.diverged:
         lines += [f"DIVERGED after {s['beats']} wingbeats: {r.diverged}", ""]
-    rec = s["recovery_time_s"]
+    tracking = "plan" in s
     lines += [
-        f"recovered (attitude < {math.degrees(ATTITUDE_TOL):g} deg, velocity < "
-        f"{VELOCITY_TOL * 100:g} cm/s to the end): "
-        + (f"yes, after {rec * 1e3:.0f} ms ({rec / T:.0f} wingbeats)" if rec is not None
-           else "no"),
+        _recovered_line(s, sc, T),
         *_why_not(s, sc),
-        f"attitude alone within {math.degrees(ATTITUDE_TOL):g} deg after "
-        f"{_ms(s['attitude_recovery_time_s']) or 'never'} (flies: about 30 ms)",
-        f"position within {POSITION_TOL * 1e3:g} mm of the set point after "
-        f"{_ms(s['position_recovery_time_s']) or 'never'}"
+        f"attitude alone within {math.degrees(ATTITUDE_TOL):g} deg: "
+        f"{_when(s['attitude_recovery_time_s'], tracking)}"
+        + ("" if tracking else " (flies: about 30 ms)"),
+        f"position within {POSITION_TOL * 1e3:g} mm of the "
+        + ("plan" if tracking else "set point") + ": "
+        f"{_when(s['position_recovery_time_s'], tracking)}"
         + (" (nothing onboard measures position)" if sc.feedback == "onboard" else ""),
         f"final error   attitude {s['final_attitude_error_deg']:.2f} deg, velocity "
         f"{s['final_velocity_error_m_s'] * 100:.2f} cm/s, position "

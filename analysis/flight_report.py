@@ -3,9 +3,10 @@
 Figures (matplotlib Agg canvas, like analysis.plots):
 - flight.png: roll, pitch and yaw, and position, over time (every integrator step, with the
   wingbeat boundaries the recovery is judged at), the tolerances shaded;
-- path.png: the 3-D path of the centre of mass, start and set point marked;
+- path.png: the 3-D path of the centre of mass, start and set point marked, equal scales;
 - commands.png: the commanded control axes per wingbeat, and the actuator torques against the
-  limit (commanded by the generator, and applied after the thorax's saturation);
+  limit as each wingbeat's largest and smallest value (commanded by the generator, and
+  applied after the thorax's saturation);
 - estimates.png: the Kalman filter's estimates against the truth (wingbeat boundaries; the
   estimate is the prediction the command used).
 """
@@ -204,13 +205,16 @@ def flight_figure(r: FlightResult):
     for n, c in zip(names, (LEFT, RIGHT, "tab:green"), strict=True):
         ax_a.plot(t, np.degrees(lg.x_fine[:, BODY.index(n)]), color=c, lw=0.8, label=n)
         ax_a.plot(lg.t * 1e3, np.degrees(lg.x[:, lg.state_names.index(n)]), "o", ms=2, color=c)
-    ax_a.axhspan(-math.degrees(ATTITUDE_TOL), math.degrees(ATTITUDE_TOL), color="0.9")
+    ax_a.axhspan(-math.degrees(ATTITUDE_TOL), math.degrees(ATTITUDE_TOL), color="0.9",
+                 label=f"roll, pitch within {math.degrees(ATTITUDE_TOL):g} deg\n(recovered: "
+                       f"and velocity\n< {VELOCITY_TOL * 100:g} cm/s to the end)")
     ax_a.set_ylabel("attitude (deg)\n+pitch = nose down")
     for n, c in zip(("x", "y", "z"), (LEFT, RIGHT, "tab:green"), strict=True):
         ax_p.plot(t, (lg.x_fine[:, BODY.index(n)] - orbit[lg.state_names.index(n)]) * 1e3,
                   color=c, lw=0.8,
                   label=f"{n} - set point")
-    ax_p.axhspan(-POSITION_TOL * 1e3, POSITION_TOL * 1e3, color="0.9")
+    ax_p.axhspan(-POSITION_TOL * 1e3, POSITION_TOL * 1e3, color="0.9",
+                 label=f"within {POSITION_TOL * 1e3:g} mm")
     ax_p.set_ylabel("position (mm)")
     ax_p.set_xlabel("time (ms); dots: wingbeat boundaries, where recovery is judged")
     for ax in (ax_a, ax_p):
@@ -234,7 +238,10 @@ def path_figure(r: FlightResult):
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
     ax.legend(fontsize="small")
-    ax.set_title(f"{r.insect}: path of the centre of mass", fontsize="medium")
+    ax.set_aspect("equal")  # a mm is a mm along every axis
+    sc = r.scenario
+    ax.set_title(f"{r.insect}: path of the centre of mass\n{sc.controller.upper()}, feedback "
+                 f"{sc.feedback} (equal scales)", fontsize="medium")
     return fig
 
 
@@ -246,16 +253,28 @@ def commands_figure(r: FlightResult):
     for j, a in enumerate(AXES):
         ax_v.step(tb, np.degrees(lg.v[:, j]), where="mid", lw=1.0, label=a.replace("_", " "))
     ax_v.set_ylabel("control axis (deg)\nfrom the hover orbit")
-    t = lg.t_fine[:-1] * 1e3
     lim = r.summary["torque_limit_Nm"] * 1e6
     labels = ("stroke, left", "rotation, left", "stroke, right", "rotation, right")
     colors = (LEFT, "tab:cyan", RIGHT, "tab:red")
+    # a wingbeat's torque swings between its extremes: 150 wingbeats of waveforms drawn in
+    # full are one solid band, so each wingbeat shows as its largest and smallest value
+    beats = len(lg.v)
+    per_beat = lg.applied_fine[:beats * (len(lg.applied_fine) // beats)].reshape(
+        beats, -1, 4) * 1e6
+    commanded = lg.torque_fine[:per_beat.shape[0] * per_beat.shape[1]].reshape(
+        per_beat.shape) * 1e6
     for c in range(4):
-        ax_t.plot(t, lg.torque_fine[:, c] * 1e6, lw=0.5, color=colors[c], alpha=0.5)
-        ax_t.plot(t, lg.applied_fine[:, c] * 1e6, lw=0.8, color=colors[c], label=labels[c])
+        for k, env in enumerate((per_beat[:, :, c].max(axis=1), per_beat[:, :, c].min(axis=1))):
+            ax_t.step(tb, env, where="mid", lw=1.0, color=colors[c],
+                      label=labels[c] if k == 0 else None)
+        for env in (commanded[:, :, c].max(axis=1), commanded[:, :, c].min(axis=1)):
+            ax_t.step(tb, env, where="mid", lw=0.6, ls=":", color=colors[c])
     for sign in (1, -1):
         ax_t.axhline(sign * lim, color="k", ls="--", lw=0.8)
-    ax_t.set_ylabel("actuator input (uN m)\nfaint: commanded")
+    top = 1.12 * max(lim, np.abs(per_beat).max(), np.abs(commanded).max())
+    ax_t.set_ylim(-top, top)  # the limit lines inside the frame
+    ax_t.set_ylabel("actuator input (uN m): each wingbeat's\nlargest and smallest value; "
+                    "dotted: commanded")
     ax_t.set_xlabel(f"time (ms); dashed: the {lim:g} uN m limit")
     for ax in (ax_v, ax_t):
         ax.grid(True, alpha=0.3)

@@ -1232,8 +1232,8 @@ def _add_study_commands(sub, common) -> None:
                     "position RMS error; writes DIR/results.csv, summary.json, "
                     "montecarlo.png and DIR/worst/*.json, the worst runs, each flown again "
                     "by vifs fly --replay FILE. About 1 s per run of 1 s on a core (LQR, "
-                    "compiled end to end; the MPC ~1.5 s), plus ~10 s per worker to design "
-                    "the loop.")
+                    "compiled end to end; the MPC about 1.5 s), plus about 10 s per worker to "
+                    "design the loop.")
     p.add_argument("--runs", metavar="N", default=100, type=_positive_int(1, MAX_TASKS),
                    help="random runs (default 100), each flown by every controller")
     p.add_argument("--controller", default="lqr,mpc", metavar="LIST",
@@ -1452,8 +1452,8 @@ def cmd_montecarlo(args) -> int:
     written.append(write_json(r.directory / "summary.json",
                               {"summary": summary, "distributions": study.describe,
                                "worst": replays}))
-    written.append(save_figure(r.directory / "montecarlo.png", montecarlo_figure(r.rows),
-                               dpi=120))
+    written.append(save_figure(r.directory / "montecarlo.png",
+                               montecarlo_figure(r.rows, study.setup), dpi=120))
     record = {"study": "montecarlo", "runs": args.runs, "tasks": len(study.tasks),
               "computed": r.computed, "failed": r.failed, "wall_s": r.wall_s,
               "workers": r.workers, "directory": str(r.directory), "summary": summary,
@@ -1557,12 +1557,12 @@ _MANEUVER_SIZE = {"yaw": (720.0, "deg"), "hop": (1000.0, "mm"), "climb": (1000.0
 
 def _trim_options(p) -> None:
     p.add_argument("--phases", default=48, metavar="N", type=_positive_int(
-        4, MAX_TRIM_PHASES, "the trim's time and memory grow with the phases, ~35 ms and 0.7 MB "
-                            "each; the default 48 resolves the wingbeat mean"),
+        4, MAX_TRIM_PHASES, "the trim's time and memory grow with the phases, about 35 ms and "
+                            "0.7 MB each; the default 48 resolves the wingbeat mean"),
                    help="quadrature phases per wingbeat of the averaged model (default 48, at "
                         f"most {MAX_TRIM_PHASES})")
     p.add_argument("--steps-per-beat", default=40, metavar="N", type=_positive_int(
-        4, MAX_ORBIT_STEPS, "the periodic orbit's Newton Jacobian grows with the steps, ~3 MB "
+        4, MAX_ORBIT_STEPS, "the periodic orbit's Newton Jacobian grows with the steps, about 3 MB "
                             "each"),
                    help="RK4 steps per wingbeat of the full periodic orbit (default 40, at most "
                         f"{MAX_ORBIT_STEPS})")
@@ -1775,7 +1775,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "the upper threshold, descend below the lower). Flown by the full flapping "
                     "model with its actuators and the optic flow sensor, under an LQR on the "
                     "one-wingbeat map that tracks the speed and the commanded climb rate "
-                    "(~15 s); --guided flies a kinematic guided body instead (constant speed, "
+                    "(about 15 s); --guided flies a kinematic guided body instead (constant speed, "
                     "level attitude, first-order climb rate). Exit code 3 if it hits the "
                     "ground.")
     p.add_argument("--speed", default=0.5, metavar="M_S", type=_number(
@@ -1811,7 +1811,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "power, or input energy")
     p.add_argument("--intervals", default=40, metavar="N", type=_positive_int(
         4, MAX_WINGBEAT_INTERVALS, "the study solves at N and refines at 2N intervals: "
-                                   "160 take ~80 s, and the time grows faster than N"),
+                                   "160 take about 80 s, and the time grows faster than N"),
                    help="collocation intervals over the wingbeat (default 40, at most "
                         f"{MAX_WINGBEAT_INTERVALS})")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plot and JSON here")
@@ -1827,11 +1827,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "minimum effort in --beats wingbeats. The optimum is re-simulated, and its "
                     "per-wingbeat kinematics are played open loop on the full flapping model; "
                     "the report says how far that ends from the averaged prediction. "
-                    "In minimum time a climb takes ~15 s, a hop ~1 min, a 90 deg turn ~4 "
-                    "min and a saccade ~4.5 min (2-core machine; the first run for a vehicle "
-                    "compiles its model, ~1 min); --beats is quicker. --out DIR writes "
-                    "maneuver_KIND.png and .json. Exit code 4 when the maneuver cannot be "
-                    "flown (the message names the constraint).")
+                    "In minimum time a climb takes about 15 s, a hop about 1 min, a 90 deg "
+                    "turn about 4 min and a saccade about 4.5 min (2-core machine; the first run "
+                    "for a vehicle compiles its model, about 1 min); --beats is quicker. "
+                    "--out DIR writes maneuver_KIND.png and .json. Exit code 4 when the "
+                    "maneuver cannot be flown (the message names the constraint).")
     p.add_argument("--kind", required=True, choices=["yaw", "hop", "climb", "saccade"],
                    help="yaw: turn to the left; hop: sideways to the left; climb: up; saccade: "
                         "forward with a 90 deg turn to the left on the way")
@@ -1857,9 +1857,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "the onboard sensors (ocelli, halteres, compass, optic flow), plus motion "
                     "capture, or by the true state. Prints the recovery time, final and peak "
                     "errors, peak torque against the limit, saturated time, power, estimation "
-                    "errors and the speed. Designing the loop takes ~5 s (linearising the wingbeat "
-                    "map through the sensors), and the first run compiles the plant (~10-30 "
-                    "s, cached). --out DIR writes flight.png, path.png, commands.png, "
+                    "errors and the speed. Designing the loop takes about 5 s (linearising the "
+                    "wingbeat map through the sensors), and the first run compiles the plant "
+                    "(10-30 s, cached). --out DIR writes flight.png, path.png, commands.png, "
                     "estimates.png (not with --feedback truth: nothing is estimated), "
                     "flight.npz and "
                     "flight.json. Exit code 3 if the simulation diverges (the "
@@ -1879,7 +1879,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--maneuver-beats", default=None, metavar="N", type=_positive_int(
         1, 400, "the planner's horizon"),
                    help="plan the maneuver at minimum effort in N wingbeats (default: minimum "
-                        "time; a 33 mm climb plans in ~30 s, a 90 deg turn in minutes). On "
+                        "time; a 33 mm climb plans in about 30 s, a 90 deg turn in minutes). On "
                         "the exact map a 30 deg turn flies inside the torque limit in 45 "
                         "wingbeats (not in 30), the saccade in 100 (in 80 it needs ~5 %% "
                         "more than the limit; not in 40 or 60)")
@@ -1889,7 +1889,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan-model", default="exact", choices=["exact", "averaged"],
                    help="what the loop tracks: the plan re-solved on the exact one-wingbeat "
                         "map near the planner's, in its wingbeats (default; ocp.exact_plan: "
-                        "~2 s for a 5 mm climb in 30 wingbeats, 2-4 min for a 30 deg turn or "
+                        "about 2 s for a 5 mm climb in 30 wingbeats, 2-4 min for a 30 deg turn or "
                         "the saccade; the report gives its open-loop end error and peak "
                         "torque, and warns where it needs more than the torque limit), or the "
                         "planner's averaged plan projected onto the 6 control axes (not "

@@ -28,8 +28,8 @@ ACTUATOR_DB = (np.degrees(1.0) * 1e-6, "1 deg of wing angle per uN m of input to
 ACTUATOR_NOTE = ("inputs: the thorax torques u_stroke, u_rotation of one wing; outputs: its "
                  "stroke and rotation angles")
 VEHICLE_DB = (1.0, "1 deg of attitude per deg of control axis")
-VEHICLE_NOTE = ("inputs: control axes (rad); differential = left + delta/2, right - delta/2; "
-                "collective = both wings")
+VEHICLE_NOTE = ("inputs: control axes (deg, as the attitude); differential = left + delta/2, "
+                "right - delta/2; collective = both wings")
 
 
 def attitude_model(lin: Linearization):

@@ -343,9 +343,11 @@ def power_curve_figure(species: str, points, torque_limited: bool) -> Figure:
                  + ("" if torque_limited else " (thorax input unbounded)"), fontsize=10)
     from vifs_sym.body import BODY
 
-    ax2.plot(speed, [-np.degrees(BODY.get(p.trim.x, "pitch")) for p in ok], "o-",
+    # the sign of the printed table and of the whole model: + is nose down
+    ax2.plot(speed, [np.degrees(BODY.get(p.trim.x, "pitch")) for p in ok], "o-",
              color="tab:green")
-    ax2.set_ylabel("body pitch, nose up (deg)")
+    ax2.axhline(0.0, color="0.5", lw=0.8)
+    ax2.set_ylabel("body pitch (deg)\n+ = nose down")
     ax2.set_xlabel("airspeed (m/s)")
     for a in (ax, ax2):
         a.grid(alpha=0.3)

@@ -10,6 +10,24 @@ from matplotlib.figure import Figure
 from .plots import _figure
 from .sweep import SUBSYSTEMS
 
+# unit suffixes of the study's keys (preset fields, outputs) as they read on an axis
+_UNITS = (("_mg_mm2", "mg mm^2"), ("_mm2", "mm^2"), ("_W_kg", "W/kg"), ("_m_s", "m/s"),
+          ("_rad_s", "rad/s"), ("_uNm", "uN m"), ("_Nm", "N m"), ("_N_m", "N m"),
+          ("_mm", "mm"), ("_mg", "mg"), ("_deg", "deg"), ("_hz", "Hz"), ("_Hz", "Hz"),
+          ("_W", "W"), ("_N", "N"), ("_m", "m"), ("_s", "s"))
+
+
+def readable(key: str) -> str:
+    """'wing.length_mm' -> 'wing length (mm)', 'actuator_power_per_mass_W_kg' -> 'actuator
+    power per mass (W/kg)': an axis label from a study's key."""
+    name, unit = key, None
+    for suffix, shown in _UNITS:
+        if key.endswith(suffix):
+            name, unit = key[:-len(suffix)], shown
+            break
+    name = name.replace(".", " ").replace("_", " ")
+    return f"{name} ({unit})" if unit else name
+
 
 def _value(row, key):
     v = row.get(key)
@@ -31,22 +49,23 @@ def sweep_figure(rows: list[dict], keys: list[str], output: str, grid: bool) -> 
             Z[ys.index(r[keys[1]]), xs.index(r[keys[0]])] = _value(r, output)
         mesh = ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_invalid(Z), shading="flat",
                              cmap="viridis")
-        fig.colorbar(mesh, ax=ax, label=output)
-        ax.set_xlabel(keys[0])
-        ax.set_ylabel(keys[1])
+        fig.colorbar(mesh, ax=ax, label=readable(output))
+        ax.set_xlabel(readable(keys[0]))
+        ax.set_ylabel(readable(keys[1]))
         failed = len(rows) - len(ok)
-        ax.set_title(f"{output}" + (f" ({failed} points failed: blank)" if failed else ""))
+        ax.set_title(readable(output) + (f"\n{failed} of {len(rows)} points failed (blank)"
+                                         if failed else ""), fontsize="medium")
     elif len(keys) >= 2:
         sc = ax.scatter([_value(r, keys[0]) for r in ok], [_value(r, keys[1]) for r in ok],
                         c=[_value(r, output) for r in ok], cmap="viridis", s=18)
-        fig.colorbar(sc, ax=ax, label=output)
-        ax.set_xlabel(keys[0])
-        ax.set_ylabel(keys[1])
+        fig.colorbar(sc, ax=ax, label=readable(output))
+        ax.set_xlabel(readable(keys[0]))
+        ax.set_ylabel(readable(keys[1]))
     else:
         pts = sorted((_value(r, keys[0]), _value(r, output)) for r in ok)
         ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-")
-        ax.set_xlabel(keys[0])
-        ax.set_ylabel(output)
+        ax.set_xlabel(readable(keys[0]))
+        ax.set_ylabel(readable(output))
         ax.grid(True, alpha=0.3)
     return fig
 
@@ -78,13 +97,16 @@ def eigenvalue_loci_figure(rows: list[dict], key: str) -> Figure:
         ax.set_ylabel("Im lambda (rad/s)")
         ax.grid(True, alpha=0.3)
     if ok:
-        fig.colorbar(sc, ax=axes, label=key)
+        fig.colorbar(sc, ax=axes, label=readable(key))
     return fig
 
 
-def montecarlo_figure(rows: list[dict]) -> Figure:
+def montecarlo_figure(rows: list[dict], setup: dict | None = None) -> Figure:
     """Per controller: histograms of the recovery time, the peak torque over the limit and
-    the position RMS error of the runs evaluated."""
+    the position RMS error of the runs evaluated. setup: the study's (vehicle, feedback) for
+    the title."""
+    from matplotlib.ticker import MaxNLocator
+
     controllers = sorted({r["controller"] for r in rows})
     fig = _figure(3.8, 11.0)
     axes = fig.subplots(1, 3)
@@ -104,9 +126,16 @@ def montecarlo_figure(rows: list[dict]) -> Figure:
             ax.axvline(1.0, color="k", lw=0.8)  # the limit
         ax.set_xlabel(label)
         ax.set_ylabel("runs")
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # a count of runs
         ax.legend(fontsize=8)
     fails = {c: sum(1 for r in rows if r["controller"] == c and r["status"] == "ok"
                     and not r["success"]) for c in controllers}
-    fig.suptitle("Monte Carlo: " + ", ".join(f"{c.upper()} {n} not recovered"
-                                             for c, n in fails.items()), fontsize=10)
+    what = "" if setup is None else (
+        f"{setup['species']}" + (" (" + ", ".join("=".join(map(str, kv))
+                                                  for kv in setup["sets"]) + ")"
+                                 if setup.get("sets") else "")
+        + f", feedback {setup['feedback']}, ")
+    fig.suptitle(f"Monte Carlo: {what}{len(rows) // max(len(controllers), 1)} runs per "
+                 "controller; " + ", ".join(f"{c.upper()} {n} not recovered"
+                                            for c, n in fails.items()), fontsize=10)
     return fig

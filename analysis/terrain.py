@@ -302,8 +302,9 @@ def run_terrain(insect: Insect | None = None, speed: float = 0.5, climb_rate: fl
         crashed = X[1] - g_now <= 0
     R = np.array(rows)
     bumps = [{"x": b.x, "height": b.height, "width": b.width} for b in gnd.bumps]
-    meta = {"climb_rate_m_s": climb_rate, "tau_climb_s": tau_climb, "band_m": list(band),
-            "thresholds_calibrated": thresholds is None, "t_engage_s": t_engage,
+    meta = {"species": ins.name, "climb_rate_m_s": climb_rate, "tau_climb_s": tau_climb,
+            "band_m": list(band), "thresholds_calibrated": thresholds is None,
+            "t_engage_s": t_engage,
             "steps_per_beat": steps_per_beat, "wingbeat_hz": f, "compiled": beat.compiled,
             "bumps": bumps,
             "texture_wavelengths_m": [gnd.shortest_wavelength, gnd.longest_wavelength],
@@ -403,7 +404,8 @@ def run_terrain_flapping(insect: Insect | None = None, speed: float = 0.5,
             progress(k + 1, n_max)
     R = np.array(rows)
     peaks = np.array(peaks)
-    meta = {"body": "full flapping model with actuators, LQR on the exact one-wingbeat map "
+    meta = {"species": ins.name,
+            "body": "full flapping model with actuators, LQR on the exact one-wingbeat map "
                     "(true state), optic flow in the compiled integrator",
             "climb_rate_m_s": climb_rate, "tau_climb_s": tau_climb, "band_m": list(band),
             "t_engage_s": t_engage, "t_speed_s": t_speed, "input_weight": input_weight,
@@ -437,7 +439,8 @@ def terrain_figure(result: TerrainResult) -> Figure:
     # legends outside the axes: inside they covered the flow trace
     ax_h.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     body = ("flapping model under LQR" if result.flapping else "guided body (kinematic)")
-    ax_h.set_title(f"{body}, {result.speed:.2g} m/s; "
+    ax_h.set_title(f"{result.meta.get('species', 'terrain following')}: {body}, "
+                   f"{result.speed:.2g} m/s; "
                    f"min clearance {result.min_clearance * 100:.1f} cm"
                    + (" - CRASHED" if result.crashed else ""), fontsize="medium")
     x_fine = (result.x_fine if result.x_fine is not None
@@ -446,9 +449,14 @@ def terrain_figure(result: TerrainResult) -> Figure:
     ax_f.plot(x_fine, result.flow_fine, color="tab:blue", label="accumulated\n(leaky)")
     ax_f.axhline(result.upper, color="tab:red", ls="--", label="upper threshold\n(climb)")
     ax_f.axhline(result.lower, color="tab:green", ls="--", label="lower threshold\n(descend)")
+    # the accumulated signal whole (its start-up transient too); the raw EMD sum, far
+    # noisier, may leave the frame
     span = max(result.upper, np.percentile(np.abs(result.flow_fine), 99)) if result.t_fine.size \
         else result.upper
-    ax_f.set_ylim(-0.5 * span, 1.6 * span)
+    lo, hi = ((result.flow_fine.min(), result.flow_fine.max()) if result.t_fine.size
+              else (0.0, 0.0))
+    pad = 0.08 * (max(hi, 1.6 * span) - min(lo, -0.5 * span))
+    ax_f.set_ylim(min(lo, -0.5 * span) - pad, max(hi, 1.6 * span) + pad)
     ax_f.set_ylabel("optic flow (luminance$^2$)")
     ax_f.set_xlabel("x (cm)")
     ax_f.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")

@@ -17,7 +17,7 @@ Two ways to fly it:
 The optic-flow sensor (vifs_sym.sensors.optic_flow, an array of Reichardt EMDs looking forward and
 60 deg down, Eq. 25-27) sees the textured ground from the guided body's pose; its filter states are
 integrated with the body's by RK4. The rule of the text, decided once per wingbeat (the control
-rate of DESIGN.md) from the leaky accumulated flow signal:
+rate of the loop) from the leaky accumulated flow signal:
 
     flow > upper threshold -> w_cmd = +climb_rate;  flow < lower -> w_cmd = -climb_rate;
     in between keep the last command (hysteresis; level flight until the first crossing).

@@ -35,7 +35,7 @@ sample. Quadratures, each with n evaluations of the full model per wingbeat:
                     (vifs_sym.averaging.located_wingbeat_means); numbers, not yet a
                     differentiable model
 
-and the differentiable located model, AveragedModel(quadrature="located") (issue 12, step 2):
+and the differentiable located model, AveragedModel(quadrature="located"):
 the same pieces as one SX Function of (x, u, p, rule), its rule located at the point itself
 ("located-model"), and located at a neighbouring point ("located-model, stale": the rule
 located at x - dx, u - du, |dv_i| <= 0.1 m/s, |dw_i| <= 2 rad/s, |dz_i| <= 2 deg, about what
@@ -56,7 +56,7 @@ at a fifth of the compile time), per point of a batch of 90 envelope points (one
 16-phase SX model in the same process.
 The located model (n = 16, 24, 32) is timed the same way, its rule a parameter per point
 (located once per batch: the time per point is printed apart).
---fitted DEGREES (issue 12, step 3): the fitted averaged model (vifs_sym.fitted, the mean
+--fitted DEGREES: the fitted averaged model (vifs_sym.fitted, the mean
 wrench as a polynomial of each degree, fitted to 256-phase means as the maneuvers fit it) over
 its own box, the maneuvers' envelope (FitBox.for_maneuvers: each velocity component within
 0.5 L f, each rate within the maneuvers' 0.2 rad per wingbeat, amplitude -50..+85 deg, offset

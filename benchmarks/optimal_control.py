@@ -12,8 +12,8 @@ In one process:
   wingbeat, kinematic   the best kinematics-family wingbeat (phase quadrature, IPOPT)
   maneuvers, before and after   the standard climb (33 mm) in minimum time and a 10 mm hop in
                    20 wingbeats, each by a new ManeuverProblem: before, as the maneuvers were
-                   solved until issue 12 (the 16-phase quadrature in CasADi's virtual machine,
-                   corrected towards 128 phases; BEFORE below), and after, as now (the same
+                   solved with interpreted derivatives (the 16-phase quadrature in CasADi's virtual machine,
+                   corrected towards 128 phases; BEFORE below), and after, as the default (the same
                    model and torque samples as compiled C with their first and second
                    derivatives, corrected towards 512 phases; --model fitted: the fitted
                    averaged model instead). The time is the problem's
@@ -25,7 +25,7 @@ In one process:
                    with a 90 deg turn), and warm re-solves of the hop at its wingbeats after a
                    change of size (33 -> 30 mm) and of max_tilt (a limit: 60 -> 50 deg).
   --long           also the minimum-time hop, yaw turn and saccade as before (6-15 min each).
-Each wingbeat figure is the best of --repeats runs, each maneuver figure too. Aims (issue 12):
+Each wingbeat figure is the best of --repeats runs, each maneuver figure too. Aims:
 each maneuver in minimum time under 10 s, a warm re-solve under 2 s. What will run and about how
 long it takes is printed first (on stderr); the maneuvers print their IPOPT iterations as they
 go.
@@ -41,7 +41,7 @@ import time
 import vifs_sym as vs
 
 AIMS = {"wingbeat_cold_s": 2.0, "wingbeat_warm_s": 0.5, "maneuver_s": 10.0, "resolve_s": 2.0}
-# ManeuverProblem as the maneuvers were solved before issue 12
+# ManeuverProblem with the derivatives interpreted and a 128-phase correction
 BEFORE = {"model": "quadrature", "compiled": False, "n_reference": 128,
           "correction_tol": 3e-3}
 # measured on the 2-core machine (s per run), for the plan printed up front
@@ -264,7 +264,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-wingbeat", action="store_true")
     ap.add_argument("--no-maneuvers", action="store_true")
     ap.add_argument("--long", action="store_true",
-                    help="also the minimum-time hop, yaw turn and saccade as before issue 12 "
+                    help="also the minimum-time hop, yaw turn and saccade, derivatives interpreted "
                          "(6-15 min each)")
     ap.add_argument("--model", default="quadrature", choices=["quadrature", "fitted"],
                     help="the maneuvers' NLP model after (ocp.maneuver.ManeuverProblem)")

@@ -19,7 +19,7 @@ recovery with random starts, gusts, inertia mismatch and noise, the blowfly, onb
 --no-serial skips both serial loops (for a large study: ratios against 1 worker only).
 Printed: the wall time, runs per second and per second per core (per worker), the speed-up
 against the serial rebuilt loop and against 1 worker, and whether every study's rows are the
-same (they must be: each run's draws come from its own seed). Issue 13's aim: 2 workers at
+same (they must be: each run's draws come from its own seed). The aim: 2 workers at
 least 1.7x faster than 1 on a 2-core machine for 64 tasks. Machine load changes every figure;
 compare ratios within one run of this script.
 """

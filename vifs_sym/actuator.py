@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from .params import Insect, require_realisable_thorax, thorax_design
-from .params import damping_for_peak as damping_for_peak  # step 1, kept importable from here
+from .params import damping_for_peak as damping_for_peak  # kept importable from here
 
 
 @dataclass(frozen=True)

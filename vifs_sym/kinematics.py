@@ -13,7 +13,7 @@ deviation_amplitude, deviation_phase, deviation_offset):
 
 (Berman & Wang 2007, J. Fluid Mech. 582, Eq. 2.2-2.4, in our angle conventions.)
 
-- stroke is positive forward (DESIGN.md); tau = 0 is the rear reversal, the downstroke (wing moving
+- stroke is positive forward (docs/design-notes.md); tau = 0 is the rear reversal, the downstroke (wing moving
   forward) fills 0 < tau < 1/2. K -> 0 gives a sinusoid, K -> 1 a triangle wave.
 - rotation is the wing's pitch about its span: 0 when the wing stands perpendicular to the stroke
   plane (angle of attack 90 deg in hover), positive when the leading edge is tilted forward. In
@@ -113,7 +113,7 @@ def nominal_parameters(ins) -> list[float]:
 
 class FourierKinematics:
     """Wing kinematics as a Fourier series per wing and angle, the form in which measured
-    insect kinematics are published (issue 14):
+    insect kinematics are published:
 
         angle(tau) = a0 + sum_{n=1..N} a_n cos(2 pi n tau) + b_n sin(2 pi n tau),   tau = f t
 

@@ -1,4 +1,4 @@
-"""Measured wing kinematics from a file (issue 14): Fourier coefficients as published, or a
+"""Measured wing kinematics from a file: Fourier coefficients as published, or a
 periodic time series fitted by a Fourier series, per wing and angle; and the kinematics family
 fitted to them (fit_family), the way from a measured wingbeat to trim and control.
 

@@ -123,7 +123,7 @@ _SCHEMA: tuple[Field, ...] = (
        0.0, 20.0),
     _f("kinematics", "rotation_phase_deg", "rotation_phase", "deg (+ advanced)", DEG,
        -90.0, 90.0),
-    # added with issue 14; a preset without them has none (the two-angle wingbeat)
+    # optional: a preset without them has none (the two-angle wingbeat)
     _f("kinematics", "rotation_offset_deg", "rotation_offset",
        "deg (+ leading edge forward: lower downstroke angle of attack)", DEG, -90.0, 90.0,
        default=0.0),

@@ -1,4 +1,4 @@
-"""The LQR loop with its Kalman filter compiled end to end (docs/design-notes.md, "Flight control").
+"""The LQR loop with its Kalman filter compiled end to end (docs/design-notes.md).
 
 analysis.closed_loop.ClosedLoop.fly runs the loop from Python: one call of the compiled
 wingbeat, then NumPy for the readings, the filter and the controller, every wingbeat. With an

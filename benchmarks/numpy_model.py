@@ -1,16 +1,18 @@
 """The prescribed-kinematics flight model in plain NumPy: an independent second implementation.
 
 Same equations as `vifs_sym.FlightModel(ins, drive="prescribed").dynamics`, written again from the
-docstrings of vifs_sym (kinematics.py, aero.py, body.py, frames.py) and docs/design-notes.md, without CasADi.
+docstrings of vifs_sym (kinematics.py, aero.py, body.py, frames.py) and docs/design-notes.md,
+without CasADi.
 It serves two purposes: a cross-check of the symbolic model (tests/test_numpy_reference.py) and
 the "a scientist writes it in NumPy" baseline of benchmarks/simulate.py.
 
     rhs(t, x, u, params) -> xdot            x: 12 body states, u: 20 kinematic parameters
     params = params_from_insect(ins)        a dict of floats / 3-vectors, SI
 
-Conventions (docs/design-notes.md): inertial z up; body x forward, y left, z up; R = Rz(yaw) Ry(pitch)
-Rx(roll); the stroke-plane frame is R_bs = Ry(stroke_plane_angle) away from the body frame (a body
-pitched nose-up by that angle, pitch = -angle, has a horizontal stroke plane).
+Conventions (docs/design-notes.md): inertial z up; body x forward, y left, z up;
+R = Rz(yaw) Ry(pitch) Rx(roll); the stroke-plane frame is R_bs = Ry(stroke_plane_angle) away
+from the body frame (a body pitched nose-up by that angle, pitch = -angle, has a horizontal
+stroke plane).
 """
 
 from __future__ import annotations

@@ -12,8 +12,9 @@ In one process:
   wingbeat, kinematic   the best kinematics-family wingbeat (phase quadrature, IPOPT)
   maneuvers, before and after   the standard climb (33 mm) in minimum time and a 10 mm hop in
                    20 wingbeats, each by a new ManeuverProblem: before, as the maneuvers were
-                   solved with interpreted derivatives (the 16-phase quadrature in CasADi's virtual machine,
-                   corrected towards 128 phases; BEFORE below), and after, as the default (the same
+                   solved with interpreted derivatives (the 16-phase quadrature in CasADi's
+                   virtual machine, corrected towards 128 phases; BEFORE below), and after,
+                   as the default (the same
                    model and torque samples as compiled C with their first and second
                    derivatives, corrected towards 512 phases; --model fitted: the fitted
                    averaged model instead). The time is the problem's

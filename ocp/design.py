@@ -1,4 +1,4 @@
-"""Design models of hover for control at the wingbeat rate (docs/design-notes.md, "Flight control").
+"""Design models of hover for control at the wingbeat rate (docs/design-notes.md).
 
 The plant is the full flapping model flown through its actuators by the wing-trajectory
 generator (vifs_sym.generator.CommandedModel), with its sensors. A controller acts once per

@@ -19,7 +19,7 @@ At each wingbeat boundary k+1 the filter has the readings of wingbeat k:
   (s_k, v_k) as well (one sample a wingbeat: the capture rate must be at least the wingbeat
   frequency).
 It corrects s_k with them, then predicts s_{k+1} = Phi s_k + Gamma v_k, which the controller
-uses for v_{k+1}. Nothing onboard observes the position (docs/design-notes.md, "Flight control"), so without
+uses for v_{k+1}. Nothing onboard observes the position (docs/design-notes.md), so without
 motion capture the position states are left out of the filter (they would be undetectable).
 
 Noise, per reading, as the deviation of the state the reading mainly measures that the noise

@@ -11,7 +11,7 @@ controller commands once per wingbeat.
   model (vifs_sym.integrators.one_beat_map), sampled at phase 0, linearised at the periodic
   orbit: Phi = dPhi/dx is the monodromy matrix (its eigenvalues are the Floquet multipliers),
   Gamma = dPhi/dz the effect of one wingbeat's controls. It has no averaging error: the model a
-  controller acting once per wingbeat should be designed on (docs/design-notes.md, "Flight control").
+  controller acting once per wingbeat should be designed on (docs/design-notes.md).
 
 Each returns a result with `ss()`, a python-control StateSpace with named states and inputs (dt
 = the wingbeat period for the map), of the whole model or of a subset of its states.

@@ -8,9 +8,9 @@ vifs_sym.averaging, n_phase quadrature phases at a frozen body state; model="fit
 its place vifs_sym.fitted's polynomial of the mean wrench, fitted over the maneuvers' envelope:
 smooth where the quadrature's derivatives jump wherever a flow reversal crosses a node, and it
 finds shorter turns, but it has spurious asymmetric optima (a straight climb that rolls;
-docs/design-notes.md, "Where the maneuver NLP's time goes"), so it is an option. Either way the NLP is
-corrected towards the n_reference-phase quadrature at its own solution, and its model
-Functions run as compiled C with their first and second derivatives
+docs/design-notes.md, "Where the maneuver NLP's time goes"), so it is an option. Either
+way the NLP is corrected towards the n_reference-phase quadrature at its own solution, and its
+model Functions run as compiled C with their first and second derivatives
 (compiled=True). The hover trim comes in as arguments (ocp never imports
 analysis): ocp.trim.hover_trim computes it.
 

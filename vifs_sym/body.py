@@ -1,7 +1,7 @@
 """Rigid-body dynamics of the insect (reference Sec. V, Eq. 12-18), wing inertia neglected.
 
-Body state (docs/design-notes.md, "Frames and signs"): position p (inertial), Euler angles (roll, pitch, yaw), body-frame
-velocity v_b, body-frame angular velocity w_b. Newton-Euler in the body frame (Eq. 12):
+Body state (docs/design-notes.md): position p (inertial), Euler angles (roll, pitch, yaw),
+body-frame velocity v_b, body-frame angular velocity w_b. Newton-Euler in the body frame (Eq. 12):
 
     m (v_b' + w_b x v_b) = f_b,      I w_b' + w_b x I w_b = tau_b,
     p' = R v_b,                      (roll, pitch, yaw)' = W(roll, pitch) w_b,

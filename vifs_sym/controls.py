@@ -2,7 +2,7 @@
 
 The wing motion of kinematics.py has ten parameters per wing. Four of them move the wingbeat
 mean wrench strongly and cheaply, and are what a trim solves for and a controller commands once
-per wingbeat (docs/design-notes.md, "Flight control"): per wing the stroke amplitude, the stroke offset, the
+per wingbeat (docs/design-notes.md): per wing the stroke amplitude, the stroke offset, the
 mid-stroke angle of attack and the rotation timing. The two shapes (stroke and rotation) stay at
 a base wingbeat's values, as do the rotation offset and the deviation (forward-flight trim frees
 the rotation offset too: `ControlMap(u_base, names)`). This module is the one place that says so:

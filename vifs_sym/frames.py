@@ -1,6 +1,7 @@
 """Rotations and ZYX Euler kinematics (work on CasADi SX/MX and on plain floats).
 
-Frames (docs/design-notes.md): inertial z up; body x tail->head, y right->left hinge, z ventral->dorsal.
+Frames (docs/design-notes.md): inertial z up; body x tail->head, y right->left hinge,
+z ventral->dorsal.
 R = Rz(yaw) Ry(pitch) Rx(roll) maps body coordinates to inertial ones. With z up and y to the
 left, positive pitch (right-hand about +y) puts the nose DOWN, positive roll puts the right wing
 down, positive yaw turns the nose to the left.

@@ -1,4 +1,4 @@
-"""The wing-trajectory generator, and the full model flown through it (docs/design-notes.md, "Flight control").
+"""The wing-trajectory generator, and the full model flown through it (docs/design-notes.md).
 
 A flight controller commands the wing motion once per wingbeat, as the 8 control parameters of
 vifs_sym.controls (per wing: stroke amplitude, offset, mid-stroke angle of attack, rotation

@@ -13,8 +13,9 @@ deviation_amplitude, deviation_phase, deviation_offset):
 
 (Berman & Wang 2007, J. Fluid Mech. 582, Eq. 2.2-2.4, in our angle conventions.)
 
-- stroke is positive forward (docs/design-notes.md); tau = 0 is the rear reversal, the downstroke (wing moving
-  forward) fills 0 < tau < 1/2. K -> 0 gives a sinusoid, K -> 1 a triangle wave.
+- stroke is positive forward (docs/design-notes.md); tau = 0 is the rear reversal, the
+  downstroke (wing moving forward) fills 0 < tau < 1/2. K -> 0 gives a sinusoid, K -> 1 a
+  triangle wave.
 - rotation is the wing's pitch about its span: 0 when the wing stands perpendicular to the stroke
   plane (angle of attack 90 deg in hover), positive when the leading edge is tilted forward. In
   still-air hover the angle of attack is pi/2 - |rotation|, so aoa_mid is the angle of attack at

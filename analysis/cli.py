@@ -135,7 +135,13 @@ def load_insect(species: str | None, sets: list[tuple[str, object]]) -> Insect:
     ins = Insect.load(DEFAULT_SPECIES if species is None else species)
     for key, _ in sets:
         _check_key(key)
-    return ins.replace_many(sets, where=f"{ins.name} with --set")
+    out = ins.replace_many(sets, where=f"{ins.name} with --set")
+    keys = {k for k, _ in sets}
+    if "body.mass_mg" in keys and "body.inertia_mg_mm2" not in keys:  # an easy slip to make
+        print(f"{PROG}: note: --set body.mass_mg leaves the inertia at the preset's "
+              f"({_toml_value(ins.raw['body']['inertia_mg_mm2'])} mg mm^2); for the same shape "
+              "scale body.inertia_mg_mm2 with the mass (docs/your-own-work.md)", file=sys.stderr)
+    return out
 
 
 def _settings(sets) -> dict:

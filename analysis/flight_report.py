@@ -57,11 +57,12 @@ def _recovered_line(s: dict, sc, T: float) -> str:
     criteria = (f"attitude < {math.degrees(ATTITUDE_TOL):g} deg and velocity < "
                 f"{VELOCITY_TOL * 100:g} cm/s " + ("of the plan " if tracking else "")
                 + "at every wingbeat boundary to the end")
+    label = "on the plan" if tracking else "recovered"
     rec = s["recovery_time_s"]
     if rec is None:
-        return f"recovered: no ({criteria}: not reached)"
+        return f"{label}: no ({criteria}: not reached)"
     when = _when(rec, tracking) + (f" ({rec / T:.0f} wingbeats)" if rec > 0 else "")
-    line = f"recovered: yes, {when}: {criteria}"
+    line = f"{label}: yes, {when}: {criteria}"
     off = s["final_position_error_m"]
     if off > POSITION_TOL:
         line += (f"; the position is not part of it ({off * 1e3:.1f} mm off at the end"

@@ -51,6 +51,54 @@ def test_closed_loop_example_flies(capsys):
     assert "LQR" in capsys.readouterr().out
 
 
+def test_own_vehicle_example_trims_each_change_with_its_companions(capsys):
+    """docs/your-own-work.md: each changed preset hovers, and the trimmed wingbeat (averaged
+    model) carries the weight on the full flapping model too; the amplitude moves the way the
+    quasi-steady lift (~ amplitude^2 f^2 L^4) says: up for a heavier body, down for longer
+    wings or a faster wingbeat."""
+    out = example("own_vehicle").main([])
+    for name, row in out.items():
+        assert row["lift_to_weight"] == pytest.approx(1.0, abs=2e-3), name
+        assert row["peak_torque_to_limit"] <= 1.0 + 1e-6, name
+    base = out["preset"]["amplitude_deg"]
+    assert out["20 % heavier"]["amplitude_deg"] > base
+    assert out["10 % longer wings"]["amplitude_deg"] < base
+    assert out["160 Hz thorax"]["amplitude_deg"] < base
+    assert "lift/weight" in capsys.readouterr().out
+
+
+def test_own_controller_example_flies_a_controller_of_ones_own(capsys):
+    s = example("own_controller").main(["--duration", "0.2"])
+    assert s["spectral_radius"] < 1.0  # stable on the design model
+    assert s["attitude_recovery_time_s"] is not None  # and on the flapping plant
+    assert s["peak_torque_commanded_Nm"] <= s["torque_limit_Nm"]
+    assert "attitude-lqr" in capsys.readouterr().out
+
+
+def test_own_maneuver_example_plans_a_move_no_preset_has(capsys, tmp_path):
+    from ocp.tracking import load_plan
+
+    out = example("own_maneuver").main(["--plan-out", str(tmp_path / "own.json")])
+    assert out["n_beats"] == 25 and out["end_error_m"] < 1e-6
+    plan = load_plan(tmp_path / "own.json")  # what vifs fly --plan reads
+    assert plan["kind"] == "own" and plan["x"].shape == (26, 12) and plan["z"].shape == (25, 8)
+    assert out["max_peak_torque_ratio"] <= 1.0 + 1e-6
+    # the plan re-simulated on the 512-phase averaged model ends near where it was planned
+    assert out["resim_final_position_error_m"] < 5e-4
+    assert "own (x +3 mm, z +2 mm)" in capsys.readouterr().out
+
+
+def test_a_changed_mass_without_its_inertia_gets_a_note(capsys):
+    from analysis.cli import main
+
+    assert main(["species", "--set", "body.mass_mg=120"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("note: --set body.mass_mg leaves the inertia at the preset's") == 1
+    assert main(["species", "--set", "body.mass_mg=120",
+                 "--set", "body.inertia_mg_mm2=[147, 673.56, 673.56]"]) == 0
+    assert "note" not in capsys.readouterr().err
+
+
 def api_blocks() -> list[str]:
     text = (ROOT / "docs" / "api.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)

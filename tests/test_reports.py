@@ -111,3 +111,47 @@ def test_stability_says_where_the_two_models_disagree(capsys):
         not c["stability_agrees"] for c in comp]
     assert "disagree on the stability of 1 mode (lateral lambda -2.32" in " ".join(
         text.split())
+
+
+def test_flight_text_says_what_recovered_means_and_never_says_never():
+    """The report's wording (analysis.flight_report): a recovery with the position far off says
+    on the same line that the position is not part of it, and why; times that never came or
+    held from the start read as such; no "-0"; a mismatch reads as named percentages."""
+    from types import SimpleNamespace
+
+    from analysis.flight_report import _mismatch_text, _recovered_line, _signed, _when
+
+    onboard = SimpleNamespace(feedback="onboard")
+    s = {"recovery_time_s": 0.4533, "final_position_error_m": 0.0439}
+    line = _recovered_line(s, onboard, 1 / 150)
+    assert line.startswith("recovered: yes, after 453 ms (68 wingbeats): attitude < 2 deg and "
+                           "velocity < 2 cm/s")
+    assert line.endswith("the position is not part of it (43.9 mm off at the end: nothing "
+                         "onboard measures it)")
+    assert "position" not in _recovered_line({**s, "final_position_error_m": 1e-3}, onboard,
+                                             1 / 150)
+    assert _recovered_line({**s, "recovery_time_s": None}, onboard, 1 / 150).startswith(
+        "recovered: no")
+    tracked = _recovered_line({"recovery_time_s": 0.0, "final_position_error_m": 0.0,
+                               "plan": {}}, onboard, 1 / 150)
+    assert tracked.startswith("on the plan: yes, throughout: attitude < 2 deg and velocity "
+                              "< 2 cm/s of the plan")
+    assert _when(None, False) == "not by the end" and _when(0.0, False) == "from the start"
+    assert _signed(-1e-4, "+.1f") == "+0.0" and _signed(-0.26, "+.1f") == "-0.3"
+    assert _mismatch_text({"mass": 0.1, "quality_factor": -0.1}) == (
+        "mass +10 %, thorax quality factor -10 %")
+
+
+def test_simulate_with_sensors_summarises_every_sensor_s_outputs(capsys):
+    assert main(["simulate", "--beats", "2", "--sensors", "all"]) == 0
+    text = capsys.readouterr().out
+    block = text[text.index("sensor outputs over the run"):].splitlines()
+    for head in ("ocelli, in sky luminance", "compass, in V", "halteres, in rad/s",
+                 "optic_flow, in luminance^2"):
+        assert any(ln.strip().startswith(head) for ln in block), head
+    rows = {ln.split()[0]: [float(v) for v in ln.split()[1:]] for ln in block[1:]
+            if ln.startswith("    ")}
+    assert {"ocelli_y1", "ocelli_y2", "compass", "haltere_wx", "haltere_wy", "haltere_wz",
+            "optic_flow"} <= set(rows)
+    for name, (first, last, lo, mean, hi) in rows.items():
+        assert lo <= min(first, last, mean) and max(first, last, mean) <= hi, name

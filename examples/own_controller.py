@@ -35,13 +35,13 @@ from ocp.lqr import Controller
 
 class AttitudeLQR(Controller):
     """v = -K s on the attitude, velocity and rates, K from the design's (Phi, Gamma) and your
-    weights; each axis moves at most `max_step` rad from one wingbeat to the next."""
+    weights; each axis moves at most `max_step_deg` from one wingbeat to the next."""
 
     name = "attitude-lqr"
     STATES = ["roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz"]
 
     def __init__(self, design, attitude_deg=1.0, velocity_m_s=0.02, axis_deg=5.0,
-                 input_weight=100.0, max_step=math.radians(3.0)):
+                 input_weight=100.0, max_step_deg=3.0):
         # the wings and the previous command are part of the map's state: keep them in the
         # model (unweighted), or the gain would be designed for a different plant
         states = self.STATES + [n for n in design.states
@@ -57,7 +57,7 @@ class AttitudeLQR(Controller):
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)
         self.K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
         self.spectral_radius = float(max(abs(np.linalg.eigvals(A - B @ self.K))))
-        self.max_step = max_step
+        self.max_step = math.radians(max_step_deg)
         self.v = np.zeros(B.shape[1])
 
     def reset(self) -> None:

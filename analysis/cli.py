@@ -584,7 +584,7 @@ def format_stability(rep) -> str:
                  "averaged one:")
     disagree = []
     for c in rep.floquet.comparison:
-        lam, mu = c["averaged_lambda"], c["floquet_multiplier"]
+        lam, mu = c["averaged_lambda_1_s"], c["floquet_multiplier"]
         verdict = (f"both {c['floquet_stability']}" if c["stability_agrees"] else
                    f"DISAGREE: averaged {c['averaged_stability']}, full "
                    f"{c['floquet_stability']} (|mu| {math.hypot(*mu):.3f})")

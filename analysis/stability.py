@@ -33,7 +33,7 @@ class Mode:
     description: str
 
     def to_dict(self) -> dict:
-        return {"eigenvalue": [self.eigenvalue.real, self.eigenvalue.imag],
+        return {"eigenvalue_1_s": [self.eigenvalue.real, self.eigenvalue.imag],
                 "natural_frequency_rad_s": self.natural_frequency,
                 "damping_ratio": self.damping_ratio, "time_to_double_s": self.time_to_double,
                 "time_to_halve_s": self.time_to_halve, "dominant_states": self.dominant_states,
@@ -136,10 +136,10 @@ def floquet(insect: vs.Insect, orbit: PeriodicOrbit, lin: Linearization) -> Floq
             pred = np.exp(lam[k] * T)
             comp.append({
                 "subsystem": name,
-                "averaged_lambda": [lam[k].real, lam[k].imag],
+                "averaged_lambda_1_s": [lam[k].real, lam[k].imag],
                 "exp_lambda_T": [pred.real, pred.imag],
                 "floquet_multiplier": [mu[j].real, mu[j].imag],
-                "floquet_exponent": [expo[j].real, expo[j].imag],
+                "floquet_exponent_1_s": [expo[j].real, expo[j].imag],
                 "relative_difference_of_mu_minus_1": float(abs(mu[j] - pred)
                                                            / max(abs(pred - 1), 1e-12)),
                 "lambda_T": float(abs(lam[k]) * T),
@@ -180,7 +180,7 @@ class StabilityReport:
             "trim": self.trim.to_dict(),
             "periodic_orbit": self.orbit.to_dict(),
             "linear_model": lin.to_dict(),
-            "subsystems": {n: {"states": s, "eigenvalues": [
+            "subsystems": {n: {"states": s, "eigenvalues_1_s": [
                 [m.eigenvalue.real, m.eigenvalue.imag] for m in self.subsystem_modes[n]],
                 "modes": [m.to_dict() for m in self.subsystem_modes[n]]}
                 for n, s in self.subsystem_states().items()},

@@ -152,9 +152,9 @@ def test_lateral_gap_is_a_higher_order_averaging_effect(blowfly):
         t = hover_trim(ins)
         fl = floquet(ins, periodic_orbit(ins, t, steps_per_beat=20), linearize(ins, t))
         unstable = max((c for c in fl.comparison if c["subsystem"] == "lateral"),
-                       key=lambda c: c["averaged_lambda"][0])
-        gaps.append(abs(unstable["floquet_exponent"][0] - unstable["averaged_lambda"][0])
-                    / abs(unstable["averaged_lambda"][0]))
+                       key=lambda c: c["averaged_lambda_1_s"][0])
+        gaps.append(abs(unstable["floquet_exponent_1_s"][0] - unstable["averaged_lambda_1_s"][0])
+                    / abs(unstable["averaged_lambda_1_s"][0]))
     assert gaps[0] > 0.2  # 38 % at 150 Hz
     assert gaps[1] < 0.5 * gaps[0]  # 11 % at 300 Hz
 

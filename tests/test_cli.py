@@ -446,7 +446,7 @@ def test_stability_json_and_plots(capsys, tmp_path):
     lin = d["linear_model"]
     assert len(lin["states"]) == 12 and len(lin["inputs"]) == 8
     assert np.asarray(lin["A"]).shape == (12, 12) and np.asarray(lin["B"]).shape == (12, 8)
-    lon = d["subsystems"]["longitudinal"]["eigenvalues"]
+    lon = d["subsystems"]["longitudinal"]["eigenvalues_1_s"]
     assert sum(re > 0 for re, _ in lon) == 1  # the unstable oscillatory mode of hover
     assert len(d["floquet"]["multipliers"]) == 8
     for name in ("eigenvalues.png", "modes.png", "bode_actuator.png", "bode_vehicle.png",

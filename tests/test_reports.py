@@ -99,12 +99,12 @@ def test_stability_says_where_the_two_models_disagree(capsys):
     assert main([*argv, "--json"]) == 0
     comp = json.loads(capsys.readouterr().out)["floquet"]["comparison"]
     for c in comp:
-        averaged_stable = c["averaged_lambda"][0] < 0
+        averaged_stable = c["averaged_lambda_1_s"][0] < 0
         full_stable = np.hypot(*c["floquet_multiplier"]) < 1
         assert c["stability_agrees"] == (averaged_stable == full_stable)
     odd = [c for c in comp if not c["stability_agrees"]]
     assert len(odd) == 1 and odd[0]["subsystem"] == "lateral"
-    assert odd[0]["averaged_lambda"][0] == pytest.approx(-2.32, abs=0.01)
+    assert odd[0]["averaged_lambda_1_s"][0] == pytest.approx(-2.32, abs=0.01)
     lines = [ln for ln in text.splitlines() if ln.lstrip().startswith(("lon ", "lat "))]
     assert len(lines) == len(comp)
     assert [("DISAGREE: averaged stable, full unstable" in ln) for ln in lines] == [

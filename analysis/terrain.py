@@ -301,7 +301,7 @@ def run_terrain(insect: Insect | None = None, speed: float = 0.5, climb_rate: fl
         rows.append((t, X[0], X[1], g_now, float(X[i_state]), cmd))
         crashed = X[1] - g_now <= 0
     R = np.array(rows)
-    bumps = [{"x": b.x, "height": b.height, "width": b.width} for b in gnd.bumps]
+    bumps = [{"x_m": b.x, "height_m": b.height, "width_m": b.width} for b in gnd.bumps]
     meta = {"species": ins.name, "climb_rate_m_s": climb_rate, "tau_climb_s": tau_climb,
             "band_m": list(band), "thresholds_calibrated": thresholds is None,
             "t_engage_s": t_engage,
@@ -413,7 +413,7 @@ def run_terrain_flapping(insect: Insect | None = None, speed: float = 0.5,
             "peak_torque_commanded_Nm": float(peaks.max(initial=0.0)),
             "torque_limit_Nm": lim,
             "beats_over_torque_limit": int(np.sum(peaks > lim)),
-            "bumps": [{"x": b.x, "height": b.height, "width": b.width} for b in gnd.bumps],
+            "bumps": [{"x_m": b.x, "height_m": b.height, "width_m": b.width} for b in gnd.bumps],
             "reached_end": bool(R[-1, 1] >= x_end)}
     def cat(parts):
         return np.concatenate(parts) if parts else np.zeros(0)

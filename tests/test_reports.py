@@ -155,3 +155,85 @@ def test_simulate_with_sensors_summarises_every_sensor_s_outputs(capsys):
             "optic_flow"} <= set(rows)
     for name, (first, last, lo, mean, hi) in rows.items():
         assert lo <= min(first, last, mean) and max(first, last, mean) <= hi, name
+
+
+def test_study_figures_read_as_quantities_and_count_whole_runs():
+    from matplotlib.ticker import MaxNLocator
+
+    from analysis.study_plots import montecarlo_figure, readable, sweep_figure
+
+    assert readable("wing.length_mm") == "wing length (mm)"
+    assert readable("kinematics.frequency_hz") == "kinematics frequency (Hz)"
+    assert readable("actuator_power_per_mass_W_kg") == "actuator power per mass (W/kg)"
+    rows = [{"status": "ok" if (a, b) != (10.0, 150.0) else "failed", "wing.length_mm": a,
+             "kinematics.frequency_hz": b, "actuator_power_per_mass_W_kg": a * b}
+            for a in (9.0, 10.0) for b in (140.0, 150.0)]
+    fig = sweep_figure(rows, ["wing.length_mm", "kinematics.frequency_hz"],
+                       "actuator_power_per_mass_W_kg", grid=True)
+    ax = fig.axes[0]
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("wing length (mm)",
+                                                  "kinematics frequency (Hz)")
+    assert "1 of 4 points failed" in ax.get_title()
+    runs = [{"controller": c, "status": "ok", "success": k != 1, "recovery_time_s": 0.3 + k / 10,
+             "peak_torque_to_limit": 0.9, "position_rms_m": 0.01} for c in ("lqr", "mpc")
+            for k in range(3)]
+    fig = montecarlo_figure(runs, {"species": "bumblebee", "sets": [], "feedback": "mocap"})
+    assert "bumblebee, feedback mocap, 3 runs per controller" in fig._suptitle.get_text()
+    for ax in fig.axes:
+        loc = ax.yaxis.get_major_locator()
+        assert isinstance(loc, MaxNLocator) and loc._integer  # counts of runs: whole ticks
+        assert all(float(t).is_integer() for t in ax.get_yticks())
+
+
+def test_power_curve_figure_draws_pitch_with_the_table_s_sign():
+    from types import SimpleNamespace
+
+    from analysis.plots import power_curve_figure
+    from vifs_sym.body import BODY
+
+    def point(speed, pitch_deg):
+        x = np.zeros(BODY.size)
+        BODY.set(x, "pitch", np.radians(pitch_deg))
+        return SimpleNamespace(speed=speed, trim=SimpleNamespace(
+            x=x, aero_power=1e-3, actuator_power=2e-3, mass=1e-4))
+
+    fig = power_curve_figure("test", [point(0.0, -50.0), point(2.0, -12.0)], True)
+    pitch = fig.axes[1].get_lines()[0].get_ydata()
+    np.testing.assert_allclose(pitch, [-50.0, -12.0])  # as printed: + is nose down
+    assert "nose down" in fig.axes[1].get_ylabel()
+
+
+def test_terrain_figure_names_the_species_and_keeps_the_flow_s_transient():
+    from analysis.terrain import TerrainResult, terrain_figure
+
+    t = np.linspace(0.0, 1.0, 11)
+    fine = np.linspace(0.0, 1.0, 101)
+    flow = 0.01 + 0.002 * np.sin(20 * fine)
+    flow[:5] = -0.05  # the filters' start-up transient, far below the band
+    r = TerrainResult(t=t, x=0.5 * t, height=0.1 + 0 * t, ground=0 * t, clearance=0.1 + 0 * t,
+                      flow=flow[::10], command=0 * t, t_fine=fine, flow_fine=flow,
+                      flow_raw_fine=flow, upper=0.014, lower=0.008, speed=0.5, crashed=False,
+                      meta={"species": "bumblebee"})
+    fig = terrain_figure(r)
+    assert fig.axes[0].get_title().startswith("bumblebee: ")
+    lo, hi = fig.axes[1].get_ylim()
+    assert lo < flow.min() and hi > flow.max()
+
+
+def test_fly_figures_show_envelopes_legend_the_bands_and_keep_scales(blowfly):
+    from analysis.closed_loop import ClosedLoop, Scenario
+    from analysis.flight_report import commands_figure, flight_figure, path_figure
+
+    r = ClosedLoop(blowfly, Scenario(controller="lqr", feedback="truth", duration=0.1,
+                                     start={"roll": np.radians(5)})).fly()
+    beats = len(r.log.v)
+    ax_t = commands_figure(r).axes[1]
+    lines = [ln for ln in ax_t.get_lines() if len(ln.get_xdata()) > 2]  # not the limit lines
+    assert len(lines) == 4 * 4  # 4 channels: applied and commanded, largest and smallest
+    assert all(len(ln.get_xdata()) == beats for ln in lines)  # one point a wingbeat
+    labels = [t.get_text() for ax in flight_figure(r).axes if ax.get_legend()
+              for t in ax.get_legend().get_texts()]
+    assert any(lb.startswith("roll, pitch within 2 deg") for lb in labels)
+    assert "within 2 mm" in labels
+    ax = path_figure(r).axes[0]
+    assert ax.get_aspect() == "equal" and "LQR, feedback truth" in ax.get_title()

@@ -13,7 +13,7 @@
     vifs montecarlo [--runs N]   closed-loop Monte Carlo of vifs fly's recovery, on Dask
 
 Common options (every subcommand): --species NAME_OR_TOML, --set SECTION.KEY=VALUE (repeatable),
---json (one JSON object on stdout and nothing else there; SI units, named in each key), --debug
+--json (one JSON object on stdout and nothing else there; each number's unit ends its key), --debug
 (the full traceback of an error on stderr).
 
 Exit codes:
@@ -1614,8 +1614,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "kinematics.stroke_amplitude_deg=110 or wing.length_mm=12; repeatable. "
                         "VALUE is a TOML value: 12, true, [0, 0, 1], dickinson1999")
     g.add_argument("--json", action="store_true",
-                   help="print one JSON object on stdout and nothing else there; SI units, "
-                        "named in the keys (_N, _N_m, _W, _m, _s, _deg, _Hz)")
+                   help="print one JSON object on stdout and nothing else there; each "
+                        "number's key ends in its unit (_N, _Nm, _W, _m, _s, _rad, _deg, _m_s, "
+                        "_Hz, ...; counts and ratios have none)")
     g.add_argument("--debug", action="store_true",
                    help="on an error, print the full traceback on stderr (for a bug report)")
     g.add_argument("--progress", action="store_true",

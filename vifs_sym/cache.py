@@ -434,9 +434,10 @@ def compile_function(fn: ca.Function, flags: tuple[str, ...] = ("-O3",),
             try:
                 if cc is None:
                     raise FileNotFoundError("no C compiler found (set CC, or install gcc)")
-                if len(source) > 100_000:  # seconds of gcc (~50 kB/s): say why nothing moves
+                if len(source) > 100_000:  # seconds of gcc (-O3 ~50 kB/s, -O1 ~100): say so
                     print(f"vifs_sym: compiling {name} to C (once; about "
-                          f"{len(source) / 5e4:.0f} s)", file=sys.stderr, flush=True)
+                          f"{len(source) / (1e5 if '-O1' in flags else 5e4):.0f} s)",
+                          file=sys.stderr, flush=True)
                 build(command, source, name, library)
             except (OSError, subprocess.CalledProcessError) as e:
                 detail = (getattr(e, "stderr", "") or str(e)).strip()[:200]

@@ -13,7 +13,7 @@
     vifs montecarlo [--runs N]   closed-loop Monte Carlo of vifs fly's recovery, on Dask
 
 Common options (every subcommand): --species NAME_OR_TOML, --set SECTION.KEY=VALUE (repeatable),
---json (one JSON object on stdout and nothing else there; SI units, named in each key), --debug
+--json (one JSON object on stdout and nothing else there; each number's unit ends its key), --debug
 (the full traceback of an error on stderr).
 
 Exit codes:
@@ -159,7 +159,13 @@ def load_insect(species: str | None, sets: list[tuple[str, object]]) -> Insect:
     ins = Insect.load(DEFAULT_SPECIES if species is None else species)
     for key, _ in sets:
         _check_key(key)
-    return ins.replace_many(sets, where=f"{ins.name} with --set")
+    out = ins.replace_many(sets, where=f"{ins.name} with --set")
+    keys = {k for k, _ in sets}
+    if "body.mass_mg" in keys and "body.inertia_mg_mm2" not in keys:  # an easy slip to make
+        print(f"{PROG}: note: --set body.mass_mg leaves the inertia at the preset's "
+              f"({_toml_value(ins.raw['body']['inertia_mg_mm2'])} mg mm^2); for the same shape "
+              "scale body.inertia_mg_mm2 with the mass (docs/your-own-work.md)", file=sys.stderr)
+    return out
 
 
 def _settings(sets) -> dict:
@@ -351,6 +357,26 @@ def format_run(s: fz.RunSummary) -> str:
     return "\n".join(lines)
 
 
+# what each sensor's raw outputs are in (the sensor modules' docstrings)
+_SENSOR_UNITS = {"Ocelli": "sky luminance (y1 ~ roll, y2 ~ pitch)", "Compass": "V",
+                 "HalteresSensor": "rad/s (with the wingbeat's bias)",
+                 "OpticFlow": "luminance^2 (not a velocity)"}
+
+
+def format_sensors(result, sensors) -> str:
+    """Per sensor, each of its main outputs over the run: first and last value, min, mean and
+    max (the whole traces are in simulation.npz and sensors.png)."""
+    lines = [f"sensor outputs over the run{'':17s}{'first':>11s}{'last':>11s}{'min':>11s}"
+             f"{'mean':>11s}{'max':>11s}"]
+    for s in sensors:
+        lines.append(f"  {s.name}, in {_SENSOR_UNITS.get(type(s).__name__, 'its own units')}")
+        for n in s.primary_outputs():
+            y = np.asarray(result.o(n), float)
+            lines.append(f"    {n:40s}" + "".join(_num(v, "11.4g") for v in (
+                y[0], y[-1], y.min(), y.mean(), y.max())))
+    return "\n".join(lines)
+
+
 # ----------------------------------------------------------------------------------------------
 # Subcommands
 
@@ -500,6 +526,8 @@ def cmd_simulate(args) -> int:
     written = [] if out is None else _write_simulation(out, result, ins, sensors, record,
                                                           model.environment)
     text = format_run(summary)
+    if sensors:
+        text += "\n\n" + format_sensors(result, sensors)
     if written:
         text += "\n\nwrote " + ", ".join(str(p) for p in written)
     _emit(args, record, text)
@@ -618,13 +646,27 @@ def format_stability(rep) -> str:
         lines.append("")
     lines.append("Floquet multipliers of the full flapping model vs exp(lambda T) of the "
                  "averaged one:")
+    disagree = []
     for c in rep.floquet.comparison:
-        lam, mu = c["averaged_lambda"], c["floquet_multiplier"]
+        lam, mu = c["averaged_lambda_1_s"], c["floquet_multiplier"]
+        verdict = (f"both {c['floquet_stability']}" if c["stability_agrees"] else
+                   f"DISAGREE: averaged {c['averaged_stability']}, full "
+                   f"{c['floquet_stability']} (|mu| {math.hypot(*mu):.3f})")
         lines.append(f"  {c['subsystem'][:3]}  lambda {lam[0]:9.3f}{lam[1]:+9.3f}j -> "
                      f"exp(lambda T) "
                      f"{c['exp_lambda_T'][0]:.5f}{c['exp_lambda_T'][1]:+.5f}j   mu "
                      f"{mu[0]:.5f}{mu[1]:+.5f}j   rel. diff of mu-1 "
-                     f"{c['relative_difference_of_mu_minus_1']:.3f}")
+                     f"{c['relative_difference_of_mu_minus_1']:.3f}   {verdict}")
+        if not c["stability_agrees"] and (lam[1] >= 0):  # a complex pair counts once
+            disagree.append(f"{c['subsystem']} lambda {lam[0]:.3g}{lam[1]:+.3g}j")
+    if disagree:
+        lines += ["", *textwrap.wrap(
+            f"The two models disagree on the stability of {len(disagree)} mode"
+            f"{'s' if len(disagree) > 1 else ''} ({'; '.join(disagree)}): the full flapping "
+            "model's Floquet multiplier is the one to believe; averaging misses what happens "
+            "within a wingbeat (docs/stability.md).", 100)]
+    else:
+        lines += ["", "The two models agree on the stability of every mode."]
     return "\n".join(lines)
 
 
@@ -1278,8 +1320,8 @@ def _add_study_commands(sub, common) -> None:
                     "position RMS error; writes DIR/results.csv, summary.json, "
                     "montecarlo.png and DIR/worst/*.json, the worst runs, each flown again "
                     "by vifs fly --replay FILE. About 1 s per run of 1 s on a core (LQR, "
-                    "compiled end to end; the MPC ~1.5 s), plus ~10 s per worker to design "
-                    "the loop.")
+                    "compiled end to end; the MPC about 1.5 s), plus about 10 s per worker to "
+                    "design the loop.")
     p.add_argument("--runs", metavar="N", default=100, type=_positive_int(1, MAX_TASKS),
                    help="random runs (default 100), each flown by every controller")
     p.add_argument("--controller", default="lqr,mpc", metavar="LIST",
@@ -1501,8 +1543,8 @@ def cmd_montecarlo(args) -> int:
     written.append(write_json(r.directory / "summary.json",
                               {"summary": summary, "distributions": study.describe,
                                "worst": replays}))
-    written.append(save_figure(r.directory / "montecarlo.png", montecarlo_figure(r.rows),
-                               dpi=120))
+    written.append(save_figure(r.directory / "montecarlo.png",
+                               montecarlo_figure(r.rows, study.setup), dpi=120))
     record = {"study": "montecarlo", "runs": args.runs, "tasks": len(study.tasks),
               "computed": r.computed, "failed": r.failed, "wall_s": r.wall_s,
               "workers": r.workers, "directory": str(r.directory), "summary": summary,
@@ -1709,12 +1751,12 @@ _MANEUVER_SIZE = {"yaw": (720.0, "deg"), "hop": (1000.0, "mm"), "climb": (1000.0
 
 def _trim_options(p) -> None:
     p.add_argument("--phases", default=48, metavar="N", type=_positive_int(
-        4, MAX_TRIM_PHASES, "the trim's time and memory grow with the phases, ~35 ms and 0.7 MB "
-                            "each; the default 48 resolves the wingbeat mean"),
+        4, MAX_TRIM_PHASES, "the trim's time and memory grow with the phases, about 35 ms and "
+                            "0.7 MB each; the default 48 resolves the wingbeat mean"),
                    help="quadrature phases per wingbeat of the averaged model (default 48, at "
                         f"most {MAX_TRIM_PHASES})")
     p.add_argument("--steps-per-beat", default=40, metavar="N", type=_positive_int(
-        4, MAX_ORBIT_STEPS, "the periodic orbit's Newton Jacobian grows with the steps, ~3 MB "
+        4, MAX_ORBIT_STEPS, "the periodic orbit's Newton Jacobian grows with the steps, about 3 MB "
                             "each"),
                    help="RK4 steps per wingbeat of the full periodic orbit (default 40, at most "
                         f"{MAX_ORBIT_STEPS})")
@@ -1760,8 +1802,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "kinematics.stroke_amplitude_deg=110 or wing.length_mm=12; repeatable. "
                         "VALUE is a TOML value: 12, true, [0, 0, 1], dickinson1999")
     g.add_argument("--json", action="store_true",
-                   help="print one JSON object on stdout and nothing else there; SI units, "
-                        "named in the keys (_N, _N_m, _W, _m, _s, _deg, _Hz)")
+                   help="print one JSON object on stdout and nothing else there; each "
+                        "number's key ends in its unit (_N, _Nm, _W, _m, _s, _rad, _deg, _m_s, "
+                        "_Hz, ...; counts and ratios have none)")
     g.add_argument("--debug", action="store_true",
                    help="on an error, print the full traceback on stderr (for a bug report)")
     g.add_argument("--progress", action="store_true",
@@ -1937,7 +1980,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "the upper threshold, descend below the lower). Flown by the full flapping "
                     "model with its actuators and the optic flow sensor, under an LQR on the "
                     "one-wingbeat map that tracks the speed and the commanded climb rate "
-                    "(~15 s); --guided flies a kinematic guided body instead (constant speed, "
+                    "(about 15 s); --guided flies a kinematic guided body instead (constant speed, "
                     "level attitude, first-order climb rate). Exit code 3 if it hits the "
                     "ground.")
     p.add_argument("--speed", default=0.5, metavar="M_S", type=_number(
@@ -1974,7 +2017,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "power, or input energy")
     p.add_argument("--intervals", default=40, metavar="N", type=_positive_int(
         4, MAX_WINGBEAT_INTERVALS, "the study solves at N and refines at 2N intervals: "
-                                   "160 take ~80 s, and the time grows faster than N"),
+                                   "160 take about 80 s, and the time grows faster than N"),
                    help="collocation intervals over the wingbeat (default 40, at most "
                         f"{MAX_WINGBEAT_INTERVALS})")
     p.add_argument("--out", metavar="DIR", default=None, help="write the plot and JSON here")
@@ -1990,11 +2033,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "minimum effort in --beats wingbeats. The optimum is re-simulated, and its "
                     "per-wingbeat kinematics are played open loop on the full flapping model; "
                     "the report says how far that ends from the averaged prediction. "
-                    "In minimum time a climb takes ~15 s, a hop ~1 min, a 90 deg turn ~4 "
-                    "min and a saccade ~4.5 min (2-core machine; the first run for a vehicle "
-                    "compiles its model, ~1 min); --beats is quicker. --out DIR writes "
-                    "maneuver_KIND.png and .json. Exit code 4 when the maneuver cannot be "
-                    "flown (the message names the constraint).")
+                    "In minimum time a climb takes about 15 s, a hop about 1 min, a 90 deg "
+                    "turn about 4 min and a saccade about 4.5 min (2-core machine; the first run "
+                    "for a vehicle compiles its model, about 1 min); --beats is quicker. "
+                    "--out DIR writes maneuver_KIND.png and .json. Exit code 4 when the "
+                    "maneuver cannot be flown (the message names the constraint).")
     p.add_argument("--kind", required=True, choices=["yaw", "hop", "climb", "saccade"],
                    help="yaw: turn to the left; hop: sideways to the left; climb: up; saccade: "
                         "forward with a 90 deg turn to the left on the way")
@@ -2020,9 +2063,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "the onboard sensors (ocelli, halteres, compass, optic flow), plus motion "
                     "capture, or by the true state. Prints the recovery time, final and peak "
                     "errors, peak torque against the limit, saturated time, power, estimation "
-                    "errors and the speed. Designing the loop takes ~5 s (linearising the wingbeat "
-                    "map through the sensors), and the first run compiles the plant (~10-30 "
-                    "s, cached). --out DIR writes flight.png, path.png, commands.png, "
+                    "errors and the speed. Designing the loop takes about 5 s (linearising the "
+                    "wingbeat map through the sensors), and the first run compiles the plant "
+                    "(10-30 s, cached). --out DIR writes flight.png, path.png, commands.png, "
                     "estimates.png (not with --feedback truth: nothing is estimated), "
                     "flight.npz and "
                     "flight.json. Exit code 3 if the simulation diverges (the "
@@ -2042,7 +2085,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--maneuver-beats", default=None, metavar="N", type=_positive_int(
         1, 400, "the planner's horizon"),
                    help="plan the maneuver at minimum effort in N wingbeats (default: minimum "
-                        "time; a 33 mm climb plans in ~30 s, a 90 deg turn in minutes). On "
+                        "time; a 33 mm climb plans in about 30 s, a 90 deg turn in minutes). On "
                         "the exact map a 30 deg turn flies inside the torque limit in 45 "
                         "wingbeats (not in 30), the saccade in 100 (in 80 it needs ~5 %% "
                         "more than the limit; not in 40 or 60)")
@@ -2052,7 +2095,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan-model", default="exact", choices=["exact", "averaged"],
                    help="what the loop tracks: the plan re-solved on the exact one-wingbeat "
                         "map near the planner's, in its wingbeats (default; ocp.exact_plan: "
-                        "~2 s for a 5 mm climb in 30 wingbeats, 2-4 min for a 30 deg turn or "
+                        "about 2 s for a 5 mm climb in 30 wingbeats, 2-4 min for a 30 deg turn or "
                         "the saccade; the report gives its open-loop end error and peak "
                         "torque, and warns where it needs more than the torque limit), or the "
                         "planner's averaged plan projected onto the 6 control axes (not "

@@ -3,9 +3,10 @@
 Figures (matplotlib Agg canvas, like analysis.plots):
 - flight.png: roll, pitch and yaw, and position, over time (every integrator step, with the
   wingbeat boundaries the recovery is judged at), the tolerances shaded;
-- path.png: the 3-D path of the centre of mass, start and set point marked;
+- path.png: the 3-D path of the centre of mass, start and set point marked, equal scales;
 - commands.png: the commanded control axes per wingbeat, and the actuator torques against the
-  limit (commanded by the generator, and applied after the thorax's saturation);
+  limit as each wingbeat's largest and smallest value (commanded by the generator, and
+  applied after the thorax's saturation);
 - estimates.png: the Kalman filter's estimates against the truth (wingbeat boundaries; the
   estimate is the prediction the command used).
 """
@@ -20,12 +21,53 @@ from ocp.design import AXES
 from ocp.exact_plan import sqp_outcome
 from vifs_sym.body import BODY
 
-from .closed_loop import ATTITUDE_TOL, POSITION_TOL, VELOCITY_TOL, FlightResult
+from .closed_loop import ATTITUDE_TOL, POSITION_TOL, STATE_SI, VELOCITY_TOL, FlightResult
 from .plots import LEFT, RIGHT, _figure
 
 
-def _ms(x):
-    return None if x is None else f"{x * 1e3:.0f} ms"
+def _signed(v: float, fmt: str = "+g") -> str:
+    """v with its sign, but never "-0": a value that rounds to zero reads +0."""
+    text = f"{v:{fmt}}"
+    return text.replace("-", "+", 1) if float(text) == 0 else text
+
+
+def _when(t: float | None, tracking: bool) -> str:
+    """When a tolerance was reached for good: 'after 453 ms', 'from the start' where it held
+    at every wingbeat boundary, 'not by the end'."""
+    if t is None:
+        return "not by the end"
+    if t == 0:
+        return "throughout" if tracking else "from the start"
+    return f"after {t * 1e3:.0f} ms"
+
+
+# how a mismatch's names read (closed_loop.MISMATCH_KEYS: relative changes)
+_MISMATCH_LABELS = {"mass": "mass", "inertia": "inertia",
+                    "quality_factor": "thorax quality factor", "resonance": "thorax resonance"}
+
+
+def _mismatch_text(mismatch: dict) -> str:
+    return ", ".join(f"{_MISMATCH_LABELS.get(k, k)} {_signed(v * 100, '+.3g')} %"
+                     for k, v in mismatch.items())
+
+
+def _recovered_line(s: dict, sc, T: float) -> str:
+    """Whether it recovered, what that means, and where the position was left out of it."""
+    tracking = "plan" in s
+    criteria = (f"attitude < {math.degrees(ATTITUDE_TOL):g} deg and velocity < "
+                f"{VELOCITY_TOL * 100:g} cm/s " + ("of the plan " if tracking else "")
+                + "at every wingbeat boundary to the end")
+    label = "on the plan" if tracking else "recovered"
+    rec = s["recovery_time_s"]
+    if rec is None:
+        return f"{label}: no ({criteria}: not reached)"
+    when = _when(rec, tracking) + (f" ({rec / T:.0f} wingbeats)" if rec > 0 else "")
+    line = f"{label}: yes, {when}: {criteria}"
+    off = s["final_position_error_m"]
+    if off > POSITION_TOL:
+        line += (f"; the position is not part of it ({off * 1e3:.1f} mm off at the end"
+                 + (": nothing onboard measures it)" if sc.feedback == "onboard" else ")"))
+    return line
 
 
 def _why_not(s: dict, sc) -> list[str]:
@@ -90,9 +132,9 @@ def _tracking_lines(s: dict) -> list[str]:
 def format_flight(r: FlightResult) -> str:
     s, sc = r.summary, r.scenario
     T = r.design.period
-    start = ", ".join(f"{k} {math.degrees(v):+g} deg" if k in ("roll", "pitch", "yaw") else
-                      f"{k} {v * 1e3:+g} mm" if k in ("x", "y", "z") else f"{k} {v:+g}"
-                      for k, v in sc.start.items()) or "on the orbit"
+    start = ", ".join(f"{k} {_signed(math.degrees(v))} deg" if k in ("roll", "pitch", "yaw")
+                      else f"{k} {_signed(v * 1e3)} mm" if k in ("x", "y", "z")
+                      else f"{k} {_signed(v)}" for k, v in sc.start.items()) or "on the orbit"
     lines = [
         f"{r.insect}: closed-loop "
         + (f"tracking of a planned {s['plan']['kind']}" if "plan" in s else "hover recovery")
@@ -102,22 +144,21 @@ def format_flight(r: FlightResult) -> str:
         f"full flapping model with actuators and the wing-trajectory generator, "
         f"{sc.steps_per_beat} RK4 steps per wingbeat; start: {start}"
         + (f"; gust {sc.gust.speed:g} m/s" if sc.gust else "")
-        + (f"; mismatch {sc.mismatch}" if sc.mismatch else ""),
+        + (f"; mismatch: {_mismatch_text(sc.mismatch)}" if sc.mismatch else ""),
         "",
     ]
     if r.diverged:
         lines += [f"DIVERGED after {s['beats']} wingbeats: {r.diverged}", ""]
-    rec = s["recovery_time_s"]
+    tracking = "plan" in s
     lines += [
-        f"recovered (attitude < {math.degrees(ATTITUDE_TOL):g} deg, velocity < "
-        f"{VELOCITY_TOL * 100:g} cm/s to the end): "
-        + (f"yes, after {rec * 1e3:.0f} ms ({rec / T:.0f} wingbeats)" if rec is not None
-           else "no"),
+        _recovered_line(s, sc, T),
         *_why_not(s, sc),
-        f"attitude alone within {math.degrees(ATTITUDE_TOL):g} deg after "
-        f"{_ms(s['attitude_recovery_time_s']) or 'never'} (flies: about 30 ms)",
-        f"position within {POSITION_TOL * 1e3:g} mm of the set point after "
-        f"{_ms(s['position_recovery_time_s']) or 'never'}"
+        f"attitude alone within {math.degrees(ATTITUDE_TOL):g} deg: "
+        f"{_when(s['attitude_recovery_time_s'], tracking)}"
+        + ("" if tracking else " (flies: about 30 ms)"),
+        f"position within {POSITION_TOL * 1e3:g} mm of the "
+        + ("plan" if tracking else "set point") + ": "
+        f"{_when(s['position_recovery_time_s'], tracking)}"
         + (" (nothing onboard measures position)" if sc.feedback == "onboard" else ""),
         f"final error   attitude {s['final_attitude_error_deg']:.2f} deg, velocity "
         f"{s['final_velocity_error_m_s'] * 100:.2f} cm/s, position "
@@ -135,11 +176,11 @@ def format_flight(r: FlightResult) -> str:
         lines += _tracking_lines(s)
     if s["estimation_rms"]:
         e = s["estimation_rms"]
-        parts = [f"{n} {math.degrees(v):.2f} deg" for n, v in e.items()
-                 if n in ("roll", "pitch", "yaw")]
-        parts += [f"{n} {v * 100:.2f} cm/s" for n, v in e.items() if n in ("vx", "vy", "vz")]
-        parts += [f"{n} {v:.3f} rad/s" for n, v in e.items() if n in ("wx", "wy", "wz")]
-        parts += [f"{n} {v * 1e3:.2f} mm" for n, v in e.items() if n in ("x", "y", "z")]
+        shown = {"rad": (math.degrees(1), ".2f", "deg"), "m_s": (100, ".2f", "cm/s"),
+                 "rad_s": (1, ".3f", "rad/s"), "m": (1e3, ".2f", "mm")}
+        parts = [f"{n} {e[f'{n}_{u}'] * k:{fmt}} {unit}"
+                 for u, (k, fmt, unit) in shown.items()
+                 for n, unit_of_n in STATE_SI.items() if unit_of_n == u and f"{n}_{u}" in e]
         lines.append("estimation    RMS error " + ", ".join(parts))
     med, p99 = s["controller_median_s"], s["controller_p99_s"]
     if med is None or not math.isfinite(med):  # the compiled loop: inside the C, not timed
@@ -165,13 +206,16 @@ def flight_figure(r: FlightResult):
     for n, c in zip(names, (LEFT, RIGHT, "tab:green"), strict=True):
         ax_a.plot(t, np.degrees(lg.x_fine[:, BODY.index(n)]), color=c, lw=0.8, label=n)
         ax_a.plot(lg.t * 1e3, np.degrees(lg.x[:, lg.state_names.index(n)]), "o", ms=2, color=c)
-    ax_a.axhspan(-math.degrees(ATTITUDE_TOL), math.degrees(ATTITUDE_TOL), color="0.9")
+    ax_a.axhspan(-math.degrees(ATTITUDE_TOL), math.degrees(ATTITUDE_TOL), color="0.9",
+                 label=f"roll, pitch within {math.degrees(ATTITUDE_TOL):g} deg\n(recovered: "
+                       f"and velocity\n< {VELOCITY_TOL * 100:g} cm/s to the end)")
     ax_a.set_ylabel("attitude (deg)\n+pitch = nose down")
     for n, c in zip(("x", "y", "z"), (LEFT, RIGHT, "tab:green"), strict=True):
         ax_p.plot(t, (lg.x_fine[:, BODY.index(n)] - orbit[lg.state_names.index(n)]) * 1e3,
                   color=c, lw=0.8,
                   label=f"{n} - set point")
-    ax_p.axhspan(-POSITION_TOL * 1e3, POSITION_TOL * 1e3, color="0.9")
+    ax_p.axhspan(-POSITION_TOL * 1e3, POSITION_TOL * 1e3, color="0.9",
+                 label=f"within {POSITION_TOL * 1e3:g} mm")
     ax_p.set_ylabel("position (mm)")
     ax_p.set_xlabel("time (ms); dots: wingbeat boundaries, where recovery is judged")
     for ax in (ax_a, ax_p):
@@ -195,7 +239,10 @@ def path_figure(r: FlightResult):
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
     ax.legend(fontsize="small")
-    ax.set_title(f"{r.insect}: path of the centre of mass", fontsize="medium")
+    ax.set_aspect("equal")  # a mm is a mm along every axis
+    sc = r.scenario
+    ax.set_title(f"{r.insect}: path of the centre of mass\n{sc.controller.upper()}, feedback "
+                 f"{sc.feedback} (equal scales)", fontsize="medium")
     return fig
 
 
@@ -207,16 +254,28 @@ def commands_figure(r: FlightResult):
     for j, a in enumerate(AXES):
         ax_v.step(tb, np.degrees(lg.v[:, j]), where="mid", lw=1.0, label=a.replace("_", " "))
     ax_v.set_ylabel("control axis (deg)\nfrom the hover orbit")
-    t = lg.t_fine[:-1] * 1e3
     lim = r.summary["torque_limit_Nm"] * 1e6
     labels = ("stroke, left", "rotation, left", "stroke, right", "rotation, right")
     colors = (LEFT, "tab:cyan", RIGHT, "tab:red")
+    # a wingbeat's torque swings between its extremes: 150 wingbeats of waveforms drawn in
+    # full are one solid band, so each wingbeat shows as its largest and smallest value
+    beats = len(lg.v)
+    per_beat = lg.applied_fine[:beats * (len(lg.applied_fine) // beats)].reshape(
+        beats, -1, 4) * 1e6
+    commanded = lg.torque_fine[:per_beat.shape[0] * per_beat.shape[1]].reshape(
+        per_beat.shape) * 1e6
     for c in range(4):
-        ax_t.plot(t, lg.torque_fine[:, c] * 1e6, lw=0.5, color=colors[c], alpha=0.5)
-        ax_t.plot(t, lg.applied_fine[:, c] * 1e6, lw=0.8, color=colors[c], label=labels[c])
+        for k, env in enumerate((per_beat[:, :, c].max(axis=1), per_beat[:, :, c].min(axis=1))):
+            ax_t.step(tb, env, where="mid", lw=1.0, color=colors[c],
+                      label=labels[c] if k == 0 else None)
+        for env in (commanded[:, :, c].max(axis=1), commanded[:, :, c].min(axis=1)):
+            ax_t.step(tb, env, where="mid", lw=0.6, ls=":", color=colors[c])
     for sign in (1, -1):
         ax_t.axhline(sign * lim, color="k", ls="--", lw=0.8)
-    ax_t.set_ylabel("actuator input (uN m)\nfaint: commanded")
+    top = 1.12 * max(lim, np.abs(per_beat).max(), np.abs(commanded).max())
+    ax_t.set_ylim(-top, top)  # the limit lines inside the frame
+    ax_t.set_ylabel("actuator input (uN m): each wingbeat's\nlargest and smallest value; "
+                    "dotted: commanded")
     ax_t.set_xlabel(f"time (ms); dashed: the {lim:g} uN m limit")
     for ax in (ax_v, ax_t):
         ax.grid(True, alpha=0.3)

@@ -17,7 +17,7 @@ Two ways to fly it:
 The optic-flow sensor (vifs_sym.sensors.optic_flow, an array of Reichardt EMDs looking forward and
 60 deg down, Eq. 25-27) sees the textured ground from the guided body's pose; its filter states are
 integrated with the body's by RK4. The rule of the text, decided once per wingbeat (the control
-rate of DESIGN.md) from the leaky accumulated flow signal:
+rate of the loop) from the leaky accumulated flow signal:
 
     flow > upper threshold -> w_cmd = +climb_rate;  flow < lower -> w_cmd = -climb_rate;
     in between keep the last command (hysteresis; level flight until the first crossing).
@@ -301,9 +301,10 @@ def run_terrain(insect: Insect | None = None, speed: float = 0.5, climb_rate: fl
         rows.append((t, X[0], X[1], g_now, float(X[i_state]), cmd))
         crashed = X[1] - g_now <= 0
     R = np.array(rows)
-    bumps = [{"x": b.x, "height": b.height, "width": b.width} for b in gnd.bumps]
-    meta = {"climb_rate_m_s": climb_rate, "tau_climb_s": tau_climb, "band_m": list(band),
-            "thresholds_calibrated": thresholds is None, "t_engage_s": t_engage,
+    bumps = [{"x_m": b.x, "height_m": b.height, "width_m": b.width} for b in gnd.bumps]
+    meta = {"species": ins.name, "climb_rate_m_s": climb_rate, "tau_climb_s": tau_climb,
+            "band_m": list(band), "thresholds_calibrated": thresholds is None,
+            "t_engage_s": t_engage,
             "steps_per_beat": steps_per_beat, "wingbeat_hz": f, "compiled": beat.compiled,
             "bumps": bumps,
             "texture_wavelengths_m": [gnd.shortest_wavelength, gnd.longest_wavelength],
@@ -403,7 +404,8 @@ def run_terrain_flapping(insect: Insect | None = None, speed: float = 0.5,
             progress(k + 1, n_max)
     R = np.array(rows)
     peaks = np.array(peaks)
-    meta = {"body": "full flapping model with actuators, LQR on the exact one-wingbeat map "
+    meta = {"species": ins.name,
+            "body": "full flapping model with actuators, LQR on the exact one-wingbeat map "
                     "(true state), optic flow in the compiled integrator",
             "climb_rate_m_s": climb_rate, "tau_climb_s": tau_climb, "band_m": list(band),
             "t_engage_s": t_engage, "t_speed_s": t_speed, "input_weight": input_weight,
@@ -411,7 +413,7 @@ def run_terrain_flapping(insect: Insect | None = None, speed: float = 0.5,
             "peak_torque_commanded_Nm": float(peaks.max(initial=0.0)),
             "torque_limit_Nm": lim,
             "beats_over_torque_limit": int(np.sum(peaks > lim)),
-            "bumps": [{"x": b.x, "height": b.height, "width": b.width} for b in gnd.bumps],
+            "bumps": [{"x_m": b.x, "height_m": b.height, "width_m": b.width} for b in gnd.bumps],
             "reached_end": bool(R[-1, 1] >= x_end)}
     def cat(parts):
         return np.concatenate(parts) if parts else np.zeros(0)
@@ -437,7 +439,8 @@ def terrain_figure(result: TerrainResult) -> Figure:
     # legends outside the axes: inside they covered the flow trace
     ax_h.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     body = ("flapping model under LQR" if result.flapping else "guided body (kinematic)")
-    ax_h.set_title(f"{body}, {result.speed:.2g} m/s; "
+    ax_h.set_title(f"{result.meta.get('species', 'terrain following')}: {body}, "
+                   f"{result.speed:.2g} m/s; "
                    f"min clearance {result.min_clearance * 100:.1f} cm"
                    + (" - CRASHED" if result.crashed else ""), fontsize="medium")
     x_fine = (result.x_fine if result.x_fine is not None
@@ -446,9 +449,14 @@ def terrain_figure(result: TerrainResult) -> Figure:
     ax_f.plot(x_fine, result.flow_fine, color="tab:blue", label="accumulated\n(leaky)")
     ax_f.axhline(result.upper, color="tab:red", ls="--", label="upper threshold\n(climb)")
     ax_f.axhline(result.lower, color="tab:green", ls="--", label="lower threshold\n(descend)")
+    # the accumulated signal whole (its start-up transient too); the raw EMD sum, far
+    # noisier, may leave the frame
     span = max(result.upper, np.percentile(np.abs(result.flow_fine), 99)) if result.t_fine.size \
         else result.upper
-    ax_f.set_ylim(-0.5 * span, 1.6 * span)
+    lo, hi = ((result.flow_fine.min(), result.flow_fine.max()) if result.t_fine.size
+              else (0.0, 0.0))
+    pad = 0.08 * (max(hi, 1.6 * span) - min(lo, -0.5 * span))
+    ax_f.set_ylim(min(lo, -0.5 * span) - pad, max(hi, 1.6 * span) + pad)
     ax_f.set_ylabel("optic flow (luminance$^2$)")
     ax_f.set_xlabel("x (cm)")
     ax_f.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")

@@ -1,7 +1,7 @@
 """Every number in the JSON of the CLI says its unit in its key (`--help`: "each number's key
-ends in its unit"): a walk over the whole document, each numeric leaf's key (or the key of the object
-or array holding it, e.g. final_velocity_deviation_m_s: {vx, vy, vz}) ends with a unit, or is
-one of the few plain numbers listed here (counts, seeds, ratios)."""
+ends in its unit"): a walk over the whole document, each numeric leaf's key (or the key of the
+object or array holding it, e.g. final_velocity_deviation_m_s: {vx, vy, vz}) ends with a unit,
+or is one of the few plain numbers listed here (counts, seeds, ratios)."""
 
 from __future__ import annotations
 

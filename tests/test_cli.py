@@ -498,7 +498,9 @@ def test_trim_of_an_overweight_vehicle_exits_4(capsys):
     code = main(["trim", "--set", "body.mass_mg=300", "--json"])
     out, err = capsys.readouterr()
     assert code == 4 and out == ""
-    assert len(err.strip().splitlines()) == 1 and "no hover trim" in err
+    # beside the note that the inertia stayed the preset's, one line says why there is no trim
+    said = [line for line in err.strip().splitlines() if not line.startswith("vifs: note:")]
+    assert len(said) == 1 and "no hover trim" in said[0]
 
 
 def test_stability_json_and_plots(capsys, tmp_path):

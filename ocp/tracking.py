@@ -158,9 +158,11 @@ def load_plan(path, label: str = "plan") -> dict:
         raise refuse(where + "maneuver", "is not an object; expected the maneuver's kind and "
                                          "size")
     kind = maneuver.get("kind", rec.get("kind", "plan"))
-    if kind not in (*KINDS, "plan"):
-        raise refuse(where + "maneuver.kind", f"= {_shown(kind)}; expected one of "
-                                              f"{', '.join(KINDS)}")
+    # a label for the reports: a standard kind or one of the user's own (docs/your-own-work.md)
+    if not (isinstance(kind, str) and 0 < len(kind) <= 40 and kind.isprintable()):
+        raise refuse(where + "maneuver.kind", f"= {_shown(kind)}; expected the maneuver's name "
+                                              f"(e.g. {', '.join(KINDS)}), at most 40 "
+                                              "printable characters")
     return {"x": x, "z": z, "kind": kind}
 
 

@@ -562,7 +562,8 @@ def test_wingbeat_json_verifies_and_saves(capsys, tmp_path):
 def test_wingbeat_of_an_overweight_vehicle_exits_4(capsys):
     code = main(["wingbeat", "--set", "body.mass_mg=300"])
     out, err = capsys.readouterr()
-    assert code == 4 and out == "" and len(err.strip().splitlines()) == 1
+    said = [line for line in err.strip().splitlines() if not line.startswith("vifs: note:")]
+    assert code == 4 and out == "" and len(said) == 1
 
 
 def test_maneuver_json_reaches_the_target_and_saves(capsys, tmp_path):
@@ -690,7 +691,8 @@ def test_trim_far_from_hover_exits_4_and_hands_lapack_no_nan():
                            "body.mass_mg=0.02"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 4, proc.stderr
     assert proc.stdout == "" and "DLASCL" not in proc.stderr
-    assert len(proc.stderr.splitlines()) == 1 and "left the model's domain" in proc.stderr
+    said = [line for line in proc.stderr.splitlines() if not line.startswith("vifs: note:")]
+    assert len(said) == 1 and "left the model's domain" in said[0]
 
 
 @pytest.mark.parametrize("kind", ["fifo", "symlink loop", "directory", "binary"])

@@ -1137,11 +1137,13 @@ def _study_options(p, default_out: str) -> None:
                    help=f"the study's directory: results.csv (one row per task, written as "
                         f"each arrives), manifest.json and the plots (default {default_out})")
     g.add_argument("--workers", metavar="N", default=None, type=_positive_int(1, 1024),
-                   help="worker processes of the local Dask cluster (default: one per core)")
+                   help="worker processes of the local Dask cluster (default and most: one per "
+                        "core, as many as the memory holds at ~500 MB each)")
     g.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="run on an existing Dask cluster instead (e.g. tcp://host:8786); its "
-                        "workers must have vifs-sym installed, and share VIFS_CACHE_DIR where "
-                        "they share a file system")
+                   help="run on an existing Dask cluster instead (tcp://HOST:PORT or "
+                        "tls://HOST:PORT, e.g. tcp://host:8786; it must answer within 10 s); "
+                        "its workers must have vifs-sym installed, and share VIFS_CACHE_DIR "
+                        "where they share a file system")
     g.add_argument("--resume", action="store_true",
                    help="continue the study in --out: compute only the tasks without a row")
 
@@ -1233,22 +1235,23 @@ def _add_study_commands(sub, common) -> None:
 
 def _run(args, study, what: str):
     """run_study with the CLI's progress bar and errors; an interrupt says what is kept."""
-    out = _out_dir(args.out)
-    bar = _progress(args, what, unit="task")
-    if args.resume:  # a directory of another study is refused before anything is said
-        from .study import StudyError, check_resume
+    from .study import StudyError, check_resume, check_scheduler, check_workers, run_study
 
-        try:
+    try:  # bad input (workers, scheduler, a resume) is refused before anything is said
+        check_workers(args.workers, args.scheduler)
+        if args.scheduler is not None:
+            check_scheduler(args.scheduler)
+        out = _out_dir(args.out)
+        if args.resume:
             check_resume(out, study)
-        except StudyError as e:
-            raise UsageError(str(e)) from e
+    except StudyError as e:
+        raise UsageError(str(e)) from e
+    bar = _progress(args, what, unit="task")
     if not args.json:
         where = args.scheduler or f"{args.workers or 'one per core'} local worker(s)"
         print(f"{PROG}: {what}: {len(study.tasks)} tasks on {where}, rows to "
               f"{out / 'results.csv'}", file=sys.stderr)
     logging.getLogger("distributed").setLevel(logging.ERROR)
-    from .study import StudyError, run_study
-
     try:
         with closing(bar):
             return run_study(study, out, workers=args.workers, scheduler=args.scheduler,

@@ -169,7 +169,9 @@ def hover_trim(insect: vs.Insect, n_phase: int = 48, u_nominal=None,
         raise TrimError(
             f"{insect.name}: no {flight} found ({stats['return_status']}); cannot meet "
             + " and ".join(worst or ["the constraints"])
-            + "; the vehicle may be too heavy for its wings or actuators"
+            + _what_binds(insect, at_torque_limit=peak > reach - 1e-3,
+                          at_stroke_limit=bool(mech.numel()) and
+                          float(np.max(gval[n_bal + n_tq:])) > 1 - 1e-3)
             + ("" if speed == 0 else " at this speed")
         )
     # Newton polish of the balance equations on (amplitudes, pitch-related offsets, roll, pitch),
@@ -195,6 +197,25 @@ def hover_trim(insect: vs.Insect, n_phase: int = 48, u_nominal=None,
         solver={"status": stats["return_status"], "iterations": stats["iter_count"],
                 "n_phase": n_phase},
     )
+
+
+def _what_binds(insect: vs.Insect, at_torque_limit: bool, at_stroke_limit: bool) -> str:
+    """What binds where no trim is found. The thorax is a resonator: away from its resonance
+    the torque limit drives less stroke (at Q = 3, for the same stroke a wingbeat 20 % below it
+    needs 1.4 times the input, 20 % above 1.6 times: the second-order peak of
+    params.damping_for_peak), so a point off resonance fails where the weight alone would not."""
+    if at_torque_limit:
+        f, f0 = insect.kinematics.frequency, insect.actuator.resonance_freq
+        off = f / f0 - 1
+        if abs(off) > 0.02:
+            return (f"; the torque limit binds: the wingbeat ({f:g} Hz) is {100 * abs(off):.0f} % "
+                    f"{'above' if off > 0 else 'below'} the thorax's resonance ({f0:g} Hz), "
+                    "where the limit drives less stroke")
+        return ("; the torque limit binds at the thorax's resonance: the vehicle is too heavy "
+                "for its thorax, or its wings too small")
+    if at_stroke_limit:
+        return "; the stroke or rotation is at its mechanical limit: the wings are too small"
+    return "; the vehicle may be too heavy for its wings or actuators"
 
 
 def _polish(w_vec, balance, w0, iterations: int = 5):

@@ -264,3 +264,196 @@ def test_an_unreachable_scheduler_is_bad_input(tmp_path, monkeypatch, capsys):
                  "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "s")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert "--scheduler tcp://127.0.0.1:9: no Dask scheduler answered" in err[-1]
+
+
+# --- hostile input and faults ----------------------------------------------------------------
+
+SMALL = ["sweep", "--vary", "wing.length_mm=9,10", "--eval", "forces"]
+
+
+def _one_error_line(capsys) -> str:
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("vifs: error: "), captured.err
+    return err[0]
+
+
+@pytest.fixture(scope="module")
+def finished_sweep(tmp_path_factory):
+    """The directory of a complete two-point sweep, to be copied and damaged."""
+    out = tmp_path_factory.mktemp("finished") / "s"
+    assert main(SMALL + ["--workers", "1", "--out", str(out), "--json"]) == 0
+    return out
+
+
+DAMAGED = {  # name: (file, how it is damaged: old bytes -> new bytes, what the error says)
+    "manifest not JSON": ("manifest.json", lambda b: b[:len(b) // 2], "not JSON"),
+    "manifest a list": ("manifest.json", lambda b: b"[" + b + b"]", "a JSON list"),
+    "manifest nested": ("manifest.json", lambda b: b"[" * 100_000 + b"]" * 100_000,
+                        "nested too deeply"),
+    "manifest not UTF-8": ("manifest.json", lambda b: b"\xff\xfe" + b, "not UTF-8"),
+    "manifest's command an int": (
+        "manifest.json", lambda b: json.dumps({"identity": 1, "command": 7}).encode(),
+        "holds another study"),
+    "table not UTF-8": ("results.csv", lambda b: b + b"\xc3(\n", "not UTF-8"),
+    "table field too long": ("results.csv", lambda b: b + b"2," + b"x" * 200_000 + b"\n",
+                             "field larger than field limit"),
+    "table with a NUL": ("results.csv", lambda b: b + b"2,\x00\n", "line 4 has 2 fields"),
+    "row duplicated": ("results.csv", lambda b: b + b.splitlines(keepends=True)[1],
+                       "line 4: a second row of task 0"),
+    "row of task 99": ("results.csv", lambda b: b.replace(b"\n1,", b"\n99,"),
+                       "task 99 is not one of the study's tasks (0 to 1)"),
+    "status maybe": ("results.csv", lambda b: b.replace(b",ok,", b",maybe,", 1),
+                     "status 'maybe'; expected ok or failed"),
+    "an input changed": ("results.csv", lambda b: b.replace(b"\n0,9.0,", b"\n0,9.5,"),
+                         "wing.length_mm = 9.5, where task 0 has 9.0"),
+    "a field missing": ("results.csv", lambda b: b.replace(b",ok,", b",", 1),
+                        "fields; expected"),
+}
+
+
+@pytest.mark.parametrize("case", list(DAMAGED))
+def test_a_damaged_resume_directory_is_refused_and_left_as_it_is(case, finished_sweep,
+                                                                 tmp_path, capsys):
+    """A manifest or a table that our own writes cannot have made (an atomic rename, rows
+    appended whole) is refused in one line naming the file and what is wrong in it, before
+    anything starts, and both files are left byte for byte: no row is dropped, duplicated or
+    taken for done."""
+    import shutil
+
+    name, damage, message = DAMAGED[case]
+    out = tmp_path / "s"
+    shutil.copytree(finished_sweep, out)
+    path = out / name
+    damaged = damage(path.read_bytes())
+    assert damaged != path.read_bytes()
+    path.write_bytes(damaged)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert main(SMALL + ["--out", str(out), "--resume"]) == 2
+    line = _one_error_line(capsys)
+    assert message in line, line
+    assert repr(str(path if "another" not in message else out)) in line, line
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+
+
+def test_a_clean_resume_is_still_taken(finished_sweep, tmp_path, capsys):
+    """The checks take the table our own writes make, a torn last line included."""
+    import shutil
+
+    out = tmp_path / "s"
+    shutil.copytree(finished_sweep, out)
+    table = out / "results.csv"
+    lines = table.read_text().splitlines(keepends=True)
+    table.write_text("".join(lines[:2]) + lines[2][:5])  # row of task 1 torn mid-write
+    assert main(SMALL + ["--workers", "1", "--out", str(out), "--resume", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["computed"] == 1
+    assert [r["task"] for r in read_table(table)[1]] == [0, 1]
+
+
+class _Server:
+    """A loopback TCP server that is not a Dask scheduler: it accepts and then stays silent,
+    sends garbage or an HTTP answer, or announces a first message of 4 GiB (and sends zeros
+    after it)."""
+
+    def __init__(self, kind: str):
+        import socket
+        import threading
+
+        self.kind, self.sock = kind, socket.create_server(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.conns = []
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self):
+        import struct
+
+        while True:
+            try:
+                c, _ = self.sock.accept()
+            except OSError:
+                return
+            self.conns.append(c)
+            try:
+                if self.kind == "http":
+                    c.sendall(b"HTTP/1.0 200 OK\r\nContent-Length: 5\r\n\r\nhello")
+                elif self.kind == "garbage":  # a small length, then what does not decode
+                    c.sendall(struct.pack("Q", 16) + b"\x93\xff" * 8)
+                elif self.kind == "huge":
+                    c.sendall(struct.pack("Q", 4 * 2**30) + b"\0" * 2**20)
+            except OSError:
+                pass
+
+    def close(self):
+        for c in [*self.conns, self.sock]:
+            c.close()
+
+
+@pytest.mark.parametrize("kind, message", [
+    ("silent", "no Dask scheduler answered there (no answer in 10 s)"),
+    ("garbage", "is not a Dask scheduler (its first message does not decode"),
+    ("http", "is not a Dask scheduler (it announced a first message of 347176644203015"),
+    ("huge", "is not a Dask scheduler (it announced a first message of 4294967296 bytes"),
+    ("nothing", "no Dask scheduler answered there ([Errno 111] Connection refused)"),
+])
+def test_a_scheduler_address_where_no_scheduler_answers_is_bad_input(kind, message, tmp_path):
+    """--scheduler at a port where something else listens, or nothing: exit 2 in one line, in
+    the connect timeout (10 s), before anything is written; a peer announcing a 4 GiB message
+    is refused by what it announced, not read. In a process of its own, so that a hang is a
+    timeout here."""
+    server = _Server(kind)
+    if kind == "nothing":
+        server.close()  # the port was just free: nothing listens there now
+    try:
+        out = tmp_path / "s"
+        t0 = time.monotonic()
+        r = subprocess.run([sys.executable, "-m", "analysis.cli", *SMALL, "--scheduler",
+                            f"tcp://127.0.0.1:{server.port}", "--out", str(out)],
+                           capture_output=True, text=True, timeout=60)
+        took = time.monotonic() - t0
+    finally:
+        server.close()
+    assert r.returncode == 2, r.stderr
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and message in err[0], r.stderr
+    assert took < 30  # a hang guard, not a timing: the probe gives up after 10 s
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("address, message", [
+    ("ucx://x:1", "expected tcp://HOST:PORT or tls://HOST:PORT"),
+    ("127.0.0.1:8786", "expected tcp://HOST:PORT or tls://HOST:PORT"),
+    ("tcp://host", "expected tcp://HOST:PORT or tls://HOST:PORT"),
+    ("tcp://127.0.0.1:99999", "Port out of range"),
+    ("tcp://127.0.0.1:9/path", "expected tcp://HOST:PORT or tls://HOST:PORT"),
+    ("tls://127.0.0.1:9", "no Dask scheduler answered there"),
+])
+def test_a_scheduler_address_of_another_form_is_refused(address, message, tmp_path, capsys):
+    assert main(SMALL + ["--scheduler", address, "--out", str(tmp_path / "s")]) == 2
+    line = _one_error_line(capsys)
+    assert f"--scheduler {address}: " in line and message in line, line
+    assert not (tmp_path / "s").exists()
+
+
+def test_workers_are_capped_by_the_cores_and_the_memory(tmp_path, capsys, monkeypatch):
+    """--workers beyond the cores is refused with the cap and why (CPU-bound single-threaded
+    evaluations: more processes only share the cores); where the memory holds fewer workers
+    than the cores, the memory is the cap, and it is said; and --workers with --scheduler
+    (another cluster's workers) is refused."""
+    import analysis.study as study_mod
+
+    cores = len(os.sched_getaffinity(0))
+    out = str(tmp_path / "s")
+    assert main(SMALL + ["--workers", "1024", "--out", out]) == 2
+    line = _one_error_line(capsys)
+    assert f"--workers 1024: expected at most {cores} ({cores} core(s) here" in line, line
+    if cores > 1:
+        import psutil
+
+        monkeypatch.setattr(study_mod, "WORKER_MEMORY_B", psutil.virtual_memory().total)
+        assert main(SMALL + ["--workers", str(cores), "--out", out]) == 2
+        line = _one_error_line(capsys)
+        assert "expected at most 1 (" in line and "GiB of memory available" in line, line
+        assert study_mod.default_workers() == 1
+    assert main(SMALL + ["--workers", "1", "--scheduler", "tcp://127.0.0.1:9", "--out",
+                         out]) == 2
+    assert "expected --workers only for the local cluster" in _one_error_line(capsys)

@@ -373,3 +373,103 @@ def test_the_fuzzed_checks_are_the_commands_own():
     assert "sweep_arguments(args)" in inspect.getsource(cli.cmd_sweep)
     assert "montecarlo_arguments(args)" in inspect.getsource(cli.cmd_montecarlo)
 
+
+
+# ----------------------------------------------------------------------------------------------
+# a study's --resume files and --scheduler address
+
+def _study_settings(n: int):
+    return settings(max_examples=n, deadline=None, derandomize=True, database=None,
+                    suppress_health_check=[HealthCheck.too_slow,
+                                           HealthCheck.function_scoped_fixture])
+
+
+def _resumable(directory):
+    """A two-task sweep's manifest and a table with both rows, as run_study writes them."""
+    from analysis import study as sm
+    from analysis.sweep import make_sweep, parse_vary
+
+    study = make_sweep("blowfly_mfi", [], dict([parse_vary("wing.length_mm=9,10")]), "forces")
+    rows = [{**t, "status": "ok", "wall_s": 0.1, **dict.fromkeys(study.outputs, 1.5)}
+            for t in study.tasks]
+    sm._write_table(directory / sm.TABLE, study.columns, rows)
+    cli.write_json(directory / sm.MANIFEST, sm._manifest(study, "complete", 2))
+    return study
+
+
+@st.composite
+def damaged_bytes(draw, original: bytes) -> bytes:
+    """`original` with bytes spliced in, cut out or replaced, or a line repeated."""
+    data = original
+    for _ in range(draw(st.integers(1, 3))):
+        at = draw(st.integers(0, len(data)))
+        how = draw(st.sampled_from(["splice", "cut", "line", "replace"]))
+        if how == "splice":
+            data = data[:at] + draw(st.one_of(
+                st.binary(max_size=12), st.sampled_from(
+                    [b",", b"\n", b'"', b"\x00", b"\xff", b"[" * 3000, b"x" * 140_000,
+                     b"99", b"maybe", b"-1", b"1e400", b"nan"]))) + data[at:]
+        elif how == "cut":
+            data = data[:at] + data[at + draw(st.integers(1, 40)):]
+        elif how == "line":
+            lines = data.splitlines(keepends=True)
+            if lines:
+                data += draw(st.sampled_from(lines))
+        else:
+            data = data[:at] + draw(st.binary(min_size=1, max_size=4)) + data[at + 4:]
+    return data
+
+
+@_study_settings(300)
+@given(st.data(), st.sampled_from(["manifest.json", "results.csv"]))
+def test_any_damaged_resume_file_is_resumed_or_one_refusal(tmp_path, data, name):
+    """Whatever bytes a study's manifest or table hold, --resume's check gives back rows of
+    the study's tasks, each once with a status, or refuses in one line naming the file; and
+    it leaves the file as it was."""
+    from analysis.study import StudyError, check_resume
+
+    directory = tmp_path / "s"
+    directory.mkdir(exist_ok=True)
+    study = _resumable(directory)
+    path = directory / name
+    damaged = data.draw(damaged_bytes(path.read_bytes()))
+    path.write_bytes(damaged)
+    try:
+        rows = check_resume(directory, study)
+    except StudyError as e:
+        text = str(e)
+        assert "\n" not in text and len(text) < 1000, text
+        assert repr(str(path)) in text or "holds another study" in text, text
+    else:
+        tasks = [r["task"] for r in rows]
+        assert len(set(tasks)) == len(tasks) and set(tasks) <= {0, 1}
+        assert all(r["status"] in ("ok", "failed") for r in rows)
+    assert path.read_bytes() == damaged
+
+
+@_study_settings(300)
+@given(st.one_of(
+    st.text(max_size=40),
+    st.tuples(st.sampled_from(["tcp://", "tls://", "ucx://", "inproc://", "", "tcp:/", "TCP://"]),
+              st.text(max_size=20),
+              st.one_of(st.just(""), st.integers(-5, 10 ** 6).map(lambda n: f":{n}"),
+                        st.text(max_size=6).map(lambda t: ":" + t))).map("".join)))
+def test_any_scheduler_address_is_taken_or_one_refusal(address):
+    """Any --scheduler text is a well-formed tcp:// or tls:// HOST:PORT, or one line saying
+    what is expected. (The connection itself is replaced: no packet leaves the machine.)"""
+    from analysis import study as sm
+
+    with mock.patch.object(sm, "_first_message", side_effect=OSError("stand-in")) as probe:
+        try:
+            sm.check_scheduler(address)
+        except sm.StudyError as e:
+            text = str(e)
+            assert "\n" not in text and len(text) < 1000, text
+            assert text.startswith("--scheduler "), text
+            if not probe.called:
+                assert "expected tcp://HOST:PORT or tls://HOST:PORT" in text, text
+        else:
+            raise AssertionError(f"{address!r}: accepted with no scheduler there")
+    if probe.called:
+        scheme, host, port, _ = probe.call_args.args
+        assert scheme in ("tcp", "tls") and host and 0 <= port <= 65535

@@ -2,6 +2,7 @@
 on 1 and 2 workers, every row despite a worker killed mid-study, --resume after SIGINT computes
 only what is missing, and the statistics and replays they report."""
 
+import contextlib
 import json
 import os
 import signal
@@ -120,7 +121,7 @@ def test_an_existing_cluster_runs_the_study_unchanged(tmp_path):
 
 def test_resume_after_sigint_computes_only_the_missing_rows(tmp_path):
     out = tmp_path / "sweep"
-    cmd = [sys.executable, "-m", "analysis.cli", "sweep", "--vary", "wing.length_mm=8:10:16",
+    cmd = [*VIFS, "sweep", "--vary", "wing.length_mm=8:10:16",
            "--vary", "kinematics.frequency_hz=150,160", "--eval", "forces", "--workers", "1",
            "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -133,6 +134,7 @@ def test_resume_after_sigint_computes_only_the_missing_rows(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
+    assert "Traceback" not in err
     kept = len(read_table(table)[1])
     assert 3 <= kept < 32, err
     assert "--resume" in err
@@ -142,6 +144,9 @@ def test_resume_after_sigint_computes_only_the_missing_rows(tmp_path):
     done = subprocess.run(cmd + ["--resume", "--json"], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr
+    # nothing on stderr (--json): no Dask log ("Failed to communicate with scheduler during
+    # heartbeat", a traceback, was seen with exit 0)
+    assert done.stderr == ""
     rec = json.loads(done.stdout)
     assert rec["computed"] == 32 - kept
     rows = read_table(table)[1]
@@ -457,3 +462,120 @@ def test_workers_are_capped_by_the_cores_and_the_memory(tmp_path, capsys, monkey
     assert main(SMALL + ["--workers", "1", "--scheduler", "tcp://127.0.0.1:9", "--out",
                          out]) == 2
     assert "expected --workers only for the local cluster" in _one_error_line(capsys)
+
+
+# --- signals ---------------------------------------------------------------------------------
+
+# vifs in a process of its own, with the stopping signals at their defaults: vifs keeps an
+# ignored signal ignored (nohup), and a test process can hand one on (seen once: SIGINT and
+# SIGQUIT ignored at the moment of the fork, as C's system() leaves them while it runs)
+VIFS = [sys.executable, "-c", "import signal, sys; signal.signal(signal.SIGINT, "
+        "signal.default_int_handler); [signal.signal(s, signal.SIG_DFL) for s in "
+        "(signal.SIGTERM, signal.SIGHUP)]; from analysis.cli import main; sys.exit(main())"]
+
+
+def _group_left(pgid: int) -> list:
+    """The live processes of a process group (zombies aside), after a few seconds' grace."""
+    import psutil
+
+    deadline = time.monotonic() + 10
+    while True:
+        left = []
+        for p in psutil.process_iter(["pid", "status", "cmdline"]):
+            try:
+                if os.getpgid(p.pid) == pgid and p.info["status"] != psutil.STATUS_ZOMBIE:
+                    left.append(p.info["cmdline"])
+            except (ProcessLookupError, psutil.Error):
+                pass
+        if not left or time.monotonic() > deadline:
+            return left
+        time.sleep(0.2)
+
+
+def _signalled_study(argv, out, signum, after_rows=0, again=0, delay=0.0):
+    """Run the study, send `signum` to its process group (as a terminal does) once
+    manifest.json is written (the cluster then starts) or once `after_rows` rows are in, and
+    `delay` s after that, and
+    `again` more times 0.2 s apart; (return code, stderr, seconds from the signal to the exit,
+    the group's processes left)."""
+    proc = subprocess.Popen(VIFS + argv + ["--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 300
+    table = out / "results.csv"
+    while time.monotonic() < deadline and proc.poll() is None:
+        if (out / "manifest.json").is_file() and (
+                not after_rows or len(read_table(table)[1]) >= after_rows):
+            break
+        time.sleep(0.02)
+    time.sleep(delay)
+    os.killpg(proc.pid, signum)
+    t0 = time.monotonic()
+    for _ in range(again):
+        time.sleep(0.2)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signum)
+    _, err = proc.communicate(timeout=120)
+    return proc.returncode, err, time.monotonic() - t0, _group_left(proc.pid)
+
+
+def _assert_stopped_cleanly(out, code, err, took, left, signum, again=False):
+    # a signal after vifs has said it stopped, while Python exits, kills it by the signal
+    # (-signum here; a shell reports both as 128 + signum)
+    assert code == 128 + signum or again and code == -signum, err
+    assert took < 30, err  # a hang guard: the study stops within seconds, not after its tasks
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    assert err.strip().splitlines()[-1] == ("vifs: interrupted" if signum == signal.SIGINT else
+                                            f"vifs: terminated ({signal.Signals(signum).name})")
+    assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+    assert not list(out.glob(".*.tmp"))
+    assert not left, left  # no worker, compiler or resource tracker outlives the study
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_while_the_cluster_starts_stops_the_study(signum, tmp_path):
+    """Ctrl-C (the whole group), SIGTERM or SIGHUP while the local cluster starts: the study
+    stops at once, exit 128 + the signal, without a traceback (before, the SIGINT was lost
+    and the study ran to its end with exit 0; SIGHUP and SIGTERM left an atexit
+    AssertionError: Status.init)."""
+    out = tmp_path / "s"
+    argv = ["sweep", "--vary", "wing.length_mm=9:10:4", "--eval", "forces", "--workers", "2"]
+    code, err, took, left = _signalled_study(argv, out, signum)
+    _assert_stopped_cleanly(out, code, err, took, left, signum)
+
+
+def test_ctrl_c_while_tasks_run_keeps_the_rows_and_a_second_one_the_manifest(tmp_path):
+    """The issue's sweep, Ctrl-C once the first row is in and again and again while it
+    cleans up: it stops within seconds with the rows kept and the manifest "interrupted"
+    (before, a second Ctrl-C left it "running")."""
+    out = tmp_path / "s"
+    argv = ["sweep", "--vary", "wing.length_mm=10:12:6", "--eval", "trim", "--workers", "2"]
+    code, err, took, left = _signalled_study(argv, out, signal.SIGINT, after_rows=1, again=3)
+    _assert_stopped_cleanly(out, code, err, took, left, signal.SIGINT, again=True)
+    kept = read_table(out / "results.csv")[1]
+    assert 1 <= len(kept) < 6 and f"{len(kept)} of 6 rows kept" in err
+
+
+def test_sighup_early_in_a_montecarlo_stops_it(tmp_path):
+    """SIGHUP 2 s into a Monte Carlo (before, it was acted on only after every run)."""
+    out = tmp_path / "mc"
+    argv = ["montecarlo", "--runs", "8", "--workers", "2"]
+    code, err, took, left = _signalled_study(argv, out, signal.SIGHUP, delay=2)
+    _assert_stopped_cleanly(out, code, err, took, left, signal.SIGHUP)
+
+
+def test_a_failed_trim_row_says_the_torque_limit_binds_off_the_thorax_resonance():
+    """A sweep's point 20 % below the thorax's resonance has no trim, and its row says why: the
+    torque limit binds there. Checked independently: without the limit the same vehicle
+    trims, needing more than the limit (it said "the vehicle may be too heavy for its wings
+    or actuators", where the same vehicle hovers at resonance)."""
+    from analysis.sweep import vehicle
+    from ocp.trim import TrimError, hover_trim
+
+    ins = vehicle({"species": "blowfly_mfi", "sets": []},
+                  {"task": 0, "kinematics.frequency_hz": 120.0, "wing.length_mm": 11.0})
+    with pytest.raises(TrimError) as e:
+        hover_trim(ins)
+    assert ("the torque limit binds: the wingbeat (120 Hz) is 20 % below the thorax's "
+            "resonance (150 Hz)") in str(e.value)
+    unlimited = hover_trim(ins, torque_limit=False)
+    assert unlimited.peak_actuator_torque > unlimited.torque_limit

@@ -37,6 +37,7 @@ study is made), and the table is in task order.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import importlib
@@ -470,35 +471,40 @@ def _local_cluster(n: int):
 
 def _close(client, cluster, interrupted: bool) -> int:
     """Close the client, then the cluster (that order: Dask's exit-time close then finds
-    nothing to do); the number of workers the study had. Interrupted, the processes the
-    workers started (a compiler) are killed first: a worker's task cannot be cut short."""
+    nothing to do); the number of workers the study had. Interrupted, the workers are stopped
+    first and what they started (a compiler) is killed: a task cannot be cut short, and a
+    worker whose compiler died would carry on and say so. A stopped worker is killed by the
+    cluster's close, or after it."""
+    import psutil
+
     n_workers = 0
     if client is not None:
         try:
             n_workers = len(client.scheduler_info()["workers"])
         except Exception:  # noqa: BLE001 - a cluster going down: the count is only a report
             pass
+    workers = []
     if interrupted and cluster is not None:
-        _kill_workers_children(cluster)
+        for pid in (getattr(w, "pid", None) for w in list(cluster.workers.values())):
+            if not pid:  # not started, or gone (and psutil.Process(None) is this process)
+                continue
+            try:
+                workers.append(psutil.Process(pid))  # a Nanny's worker process
+                workers[-1].suspend()
+                for child in workers[-1].children(recursive=True):
+                    child.kill()
+            except psutil.Error:  # gone meanwhile
+                pass
     if client is not None:
         with _quiet():
             client.close(timeout=CLOSE_TIMEOUT_S)
     if cluster is not None:
         with _quiet():
             cluster.close(timeout=CLOSE_TIMEOUT_S)
+    for w in workers:
+        with contextlib.suppress(psutil.Error):
+            w.kill()
     return n_workers
-
-
-def _kill_workers_children(cluster) -> None:
-    import psutil
-
-    for w in list(cluster.workers.values()):
-        pid = getattr(getattr(w, "process", None), "pid", None)
-        try:
-            for child in psutil.Process(pid).children(recursive=True) if pid else ():
-                child.kill()
-        except psutil.Error:
-            pass
 
 
 @contextmanager

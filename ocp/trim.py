@@ -211,10 +211,10 @@ def _what_binds(insect: vs.Insect, at_torque_limit: bool, at_stroke_limit: bool)
             return (f"; the torque limit binds: the wingbeat ({f:g} Hz) is {100 * abs(off):.0f} % "
                     f"{'above' if off > 0 else 'below'} the thorax's resonance ({f0:g} Hz), "
                     "where the limit drives less stroke")
-        return ("; the torque limit binds at the thorax's resonance: the vehicle is too heavy "
-                "for its thorax, or its wings too small")
+        return ("; the torque limit binds at the thorax's resonance: the thorax is too weak "
+                "for this vehicle")
     if at_stroke_limit:
-        return "; the stroke or rotation is at its mechanical limit: the wings are too small"
+        return "; the stroke or rotation is at its mechanical limit"
     return "; the vehicle may be too heavy for its wings or actuators"
 
 

@@ -19,7 +19,7 @@ Persistence, in the study's directory:
   not lost.
 - manifest.json: the study (command, kind, setup, the grid or the distributions, the seed, the
   number of tasks, the columns), the package versions, and how it ended ("running",
-  "interrupted", "complete"), rewritten atomically.
+  "interrupted", "failed", "complete"), rewritten atomically.
 `resume=True` reads both, checks the manifest is the same study and every row is one of its
 tasks, once, with its inputs and a status (a damaged file is refused, StudyError naming the file
 and the row, and left as it is), and computes only the tasks without a row.
@@ -64,7 +64,7 @@ STATUSES = ("ok", "failed")
 # A worker's resident memory, with margin: measured peaks of ~410 MB (a Monte Carlo worker, its
 # loop designed and compiled) and ~260 MB (a stability sweep's), psutil, on the 2-core machine.
 WORKER_MEMORY_B = 500 * 2**20
-MAX_HANDSHAKE_B = 64 * 2**10  # a scheduler's first message is ~100 bytes
+MAX_HANDSHAKE_B = 64 * 2**10  # a scheduler's first message: 58 bytes (distributed 2026.11)
 STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
                      if hasattr(signal, n))
 FIXED = ("status", "error", "wall_s")  # the columns between a study's inputs and outputs
@@ -371,10 +371,14 @@ def check_scheduler(address: str, timeout: float | None = None) -> None:
         host, port = url.hostname, url.port
     except ValueError as e:
         raise StudyError(f"{where}: {e}; expected tcp://HOST:PORT or tls://HOST:PORT") from None
-    if url.scheme not in ("tcp", "tls") or not host or port is None or \
+    if not address.startswith(("tcp://", "tls://")) or not host or port is None or \
             url.path not in ("", "/") or url.query or url.fragment or url.username:
         raise StudyError(f"{where}: expected tcp://HOST:PORT or tls://HOST:PORT (a Dask "
                          "scheduler's address, e.g. tcp://host:8786)")
+    if url.scheme == "tls" and _tls_context() is None:
+        raise StudyError(f"{where}: Dask has no TLS configuration for its client; expected "
+                         "distributed.comm.tls.client (cert, key) and .ca-file in Dask's config, "
+                         "or a tcp:// address")
     try:
         _first_message(url.scheme, host, port, timeout)
     except (OSError, EOFError) as e:
@@ -423,7 +427,7 @@ def _first_message(scheme: str, host: str, port: int, timeout: float) -> dict:
         (n,) = struct.unpack("Q", read(sock, 8))  # as Dask reads it
         if n > MAX_HANDSHAKE_B:
             raise ValueError(f"it announced a first message of {n} bytes, where a scheduler's "
-                             "is ~100")
+                             "is under a hundred")
         data = read(sock, n)
     try:
         from distributed.protocol import loads
@@ -437,15 +441,15 @@ def _first_message(scheme: str, host: str, port: int, timeout: float) -> dict:
     return first
 
 
-def _tls(sock, host: str):
-    """`sock` wrapped in TLS as Dask's client would (its configuration: distributed.comm.tls)."""
+def _tls_context():
+    """The SSL context Dask's client would use (its config: distributed.comm.tls), or None."""
     from distributed.security import Security
 
-    context = Security().get_connection_args("client").get("ssl_context")
-    if context is None:
-        raise OSError("no TLS configuration for the client in Dask's config "
-                      "(distributed.comm.tls.client)")
-    return context.wrap_socket(sock, server_hostname=host)
+    return Security().get_connection_args("client").get("ssl_context")
+
+
+def _tls(sock, host: str):
+    return _tls_context().wrap_socket(sock, server_hostname=host)
 
 
 def _local_cluster(n: int):

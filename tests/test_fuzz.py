@@ -467,7 +467,8 @@ def test_any_scheduler_address_is_taken_or_one_refusal(address):
             assert "\n" not in text and len(text) < 1000, text
             assert text.startswith("--scheduler "), text
             if not probe.called:
-                assert "expected tcp://HOST:PORT or tls://HOST:PORT" in text, text
+                assert ("expected tcp://HOST:PORT or tls://HOST:PORT" in text
+                        or "no TLS configuration" in text), text
         else:
             raise AssertionError(f"{address!r}: accepted with no scheduler there")
     if probe.called:

@@ -405,14 +405,21 @@ def test_a_scheduler_address_where_no_scheduler_answers_is_bad_input(kind, messa
     the connect timeout (10 s), before anything is written; a peer announcing a 4 GiB message
     is refused by what it announced, not read. In a process of its own, so that a hang is a
     timeout here."""
-    server = _Server(kind)
+    import socket
+
+    if kind == "nothing":  # a port that was just free, bound and let go: nothing listens there
+        server = socket.create_server(("127.0.0.1", 0))
+        port = server.getsockname()[1]
+    else:
+        server = _Server(kind)
+        port = server.port
     if kind == "nothing":
-        server.close()  # the port was just free: nothing listens there now
+        server.close()
     try:
         out = tmp_path / "s"
         t0 = time.monotonic()
         r = subprocess.run([sys.executable, "-m", "analysis.cli", *SMALL, "--scheduler",
-                            f"tcp://127.0.0.1:{server.port}", "--out", str(out)],
+                            f"tcp://127.0.0.1:{port}", "--out", str(out)],
                            capture_output=True, text=True, timeout=60)
         took = time.monotonic() - t0
     finally:
@@ -430,7 +437,8 @@ def test_a_scheduler_address_where_no_scheduler_answers_is_bad_input(kind, messa
     ("tcp://host", "expected tcp://HOST:PORT or tls://HOST:PORT"),
     ("tcp://127.0.0.1:99999", "Port out of range"),
     ("tcp://127.0.0.1:9/path", "expected tcp://HOST:PORT or tls://HOST:PORT"),
-    ("tls://127.0.0.1:9", "no Dask scheduler answered there"),
+    ("TCP://127.0.0.1:9", "expected tcp://HOST:PORT or tls://HOST:PORT"),
+    ("tls://127.0.0.1:9", "Dask has no TLS configuration for its client"),
 ])
 def test_a_scheduler_address_of_another_form_is_refused(address, message, tmp_path, capsys):
     assert main(SMALL + ["--scheduler", address, "--out", str(tmp_path / "s")]) == 2

@@ -27,8 +27,9 @@ and the row, and left as it is), and computes only the tasks without a row.
 Signals: SIGINT, SIGTERM and SIGHUP are blocked in every process and thread the local cluster
 starts (the mask is inherited, across exec too), so Ctrl-C at a terminal, which reaches the whole
 process group, stops only the study's own process, which then closes the cluster; and they are
-held while the cluster starts and while it is closed, and acted on right after, so that neither
-is cut in half (a half-started LocalCluster fails Dask's exit-time close with a traceback).
+held while the cluster starts (a worker has START_TIMEOUT_S) and while it is closed (bounded by
+CLOSE_TIMEOUT_S), and acted on right after, so that neither is cut in half (a half-started
+LocalCluster fails Dask's exit-time close with a traceback).
 
 Results do not depend on the number of workers or on where a task runs: every random draw of a
 task comes from its own seed (numpy SeedSequence(seed).spawn, one child per task, made when the
@@ -59,6 +60,7 @@ from .io import atomic_open, write_json
 
 TABLE, MANIFEST = "results.csv", "manifest.json"
 CONNECT_TIMEOUT_S = 10.0  # to an existing scheduler (--scheduler)
+START_TIMEOUT_S = 60.0  # for a local worker to start
 CLOSE_TIMEOUT_S = 5.0  # for the client and the cluster to close: past it, workers are killed
 STATUSES = ("ok", "failed")
 # A worker's resident memory, with margin: measured peaks of ~410 MB (a Monte Carlo worker, its
@@ -469,7 +471,10 @@ def _local_cluster(n: int):
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.CRITICAL,
                            # its HTTP server on a free port: no "8787 is in use" warning
-                           scheduler_kwargs={"dashboard_address": ":0"})
+                           scheduler_kwargs={"dashboard_address": ":0"},
+                           # a worker not started in this time is an error: the signals
+                           # held while the cluster starts are held no longer than that
+                           death_timeout=START_TIMEOUT_S)
     return cluster, Client(cluster)
 
 

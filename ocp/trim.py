@@ -362,7 +362,9 @@ def power_curve(insect: vs.Insect, speeds, n_phase: int = 48, torque_limit: bool
         else:
             u = t.u
             amp = 0.5 * (t.kinematics["amplitude_left"] + t.kinematics["amplitude_right"])
-            points.append(PowerCurvePoint(speed, t, advance_ratio(insect, speed, amp)))
+            # the airspeed: the curve's speed with the preset's own wind added, as it is flown
+            air = np.linalg.norm(forward_flight(insect, speed).environment.wind)
+            points.append(PowerCurvePoint(speed, t, advance_ratio(insect, float(air), amp)))
         if progress is not None:
             progress(len(points), len(speeds))
     return points

@@ -79,6 +79,18 @@ def test_the_bumblebee_power_curve_is_flat_then_rises_as_published(unbounded_cur
         assert p.trim.residual_relative < 1e-9
 
 
+def test_the_power_curve_in_a_presets_headwind_is_the_curve_at_that_airspeed(unbounded_curve):
+    """Hovering in a 1.5 m/s headwind (the preset's wind) is flying at 1.5 m/s in still air:
+    the same trim and the same advance ratio (which once left the preset's wind out)."""
+    ins = vs.Insect.preset("bumblebee").replace_many([("environment.wind_m_s", [-1.5, 0, 0])])
+    (in_wind,) = power_curve(ins, [0.0], torque_limit=False)
+    still = {p.speed: p for p in unbounded_curve}[1.5]
+    # two solves of one least-power problem from other starts (measured: they agree to 1e-5);
+    # without the preset's wind in it the advance ratio would be 0
+    assert in_wind.advance_ratio == pytest.approx(still.advance_ratio, rel=1e-4)
+    assert in_wind.trim.aero_power == pytest.approx(still.trim.aero_power, rel=1e-4)
+
+
 def test_forward_flight_tilts_the_body_forward_and_uses_the_rotation_offset(unbounded_curve):
     """The body pitches nose down as the speed grows (tilting the stroke plane forward for
     thrust, as bumblebees do; Dudley & Ellington 1990, I), and the trim lowers the

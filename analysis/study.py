@@ -500,8 +500,7 @@ def _close(client, cluster, interrupted: bool) -> int:
             try:
                 workers.append(psutil.Process(pid))  # a Nanny's worker process
                 workers[-1].suspend()
-                for child in workers[-1].children(recursive=True):
-                    child.kill()
+                _stop_children(workers[-1])
             except psutil.Error:  # gone meanwhile
                 pass
     if client is not None:
@@ -514,6 +513,24 @@ def _close(client, cluster, interrupted: bool) -> int:
         with contextlib.suppress(psutil.Error):
             w.kill()
     return n_workers
+
+
+def _stop_children(worker) -> None:
+    """End what a (suspended) worker started: SIGTERM first, so a compiler's supervisor
+    (vifs_sym.cache) kills its compiler and removes its build directory, then SIGKILL for
+    whatever is left after a moment, the supervised compiler's own processes included."""
+    import psutil
+
+    children = worker.children()
+    for child in children:
+        with contextlib.suppress(psutil.Error):
+            child.terminate()
+    _, alive = psutil.wait_procs(children, timeout=2.0)
+    for child in alive:
+        with contextlib.suppress(psutil.Error):
+            for grandchild in child.children(recursive=True):
+                grandchild.kill()
+            child.kill()
 
 
 @contextmanager

@@ -437,6 +437,34 @@ def test_a_compile_whose_process_is_killed_leaves_no_compiler_and_no_build_direc
     assert list(cache_d.iterdir()) == []
 
 
+def test_a_stopped_studys_worker_leaves_no_compiler_and_no_build_directory(tmp_path):
+    """A study stopped while a worker compiles (analysis.study): the worker is suspended, what
+    it started is ended, then the worker is killed. The compiler's supervisor, sent SIGTERM,
+    kills its compiler and removes the build directory before it exits, so nothing is left
+    when the worker dies (SIGKILL to every descendant left the directory for an hour)."""
+    import psutil
+
+    from analysis.study import _stop_children
+
+    cc, pidfile = _slow_compiler(tmp_path)
+    cache_d = tmp_path / "cache"
+    env = {**os.environ, cache.ENV: str(cache_d), "CC": str(cc)}
+    proc = subprocess.Popen([sys.executable, "-c", _COMPILE_IN_A_THREAD], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        compiler = _started(pidfile, proc)
+        assert [p.name for p in cache_d.iterdir() if p.name.endswith(".tmp")]  # compiling
+        worker = psutil.Process(proc.pid)
+        worker.suspend()
+        _stop_children(worker)
+        worker.kill()
+        proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert _gone(compiler), "the compiler outlived the stopped worker"
+    assert list(cache_d.iterdir()) == []
+
+
 _KILLED_MID_WRITE = """
 import contextlib, os, signal, sys, time
 from analysis import cli, io

@@ -247,7 +247,8 @@ def verified(library: Path, what: str = "library") -> bool:
 # build directory, the command). It runs the compiler in a process group of its own and kills
 # that group (cc1, as, ld too) when told to (SIGTERM) or when the process that started it is
 # gone however it died (a study's worker killed by its parent, SIGKILL included: nothing of
-# that process runs then), removing the build directory in that case, which nobody else would.
+# that process runs then), removing the build directory in either case (after a SIGTERM the
+# caller removes it too, but a stopped study kills its workers right after their compilers).
 _SUPERVISOR = r"""
 import os, shutil, signal, sys, time
 parent, build, command = int(sys.argv[1]), sys.argv[2], sys.argv[3:]
@@ -261,9 +262,16 @@ def kill_group():
         os.waitpid(child, 0)
     except ChildProcessError:  # reaped already
         pass
+def remove_build():
+    for _ in range(5):
+        shutil.rmtree(build, ignore_errors=True)
+        if not os.path.lexists(build):
+            break
+        time.sleep(0.02)
 def stop(*_):
     if child is not None:
         kill_group()
+    remove_build()  # the caller would too, but it may be killed next (a stopped study's worker)
     os._exit(128 + signal.SIGTERM)
 signal.signal(signal.SIGTERM, stop)
 signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})  # no stop() before the group exists
@@ -290,11 +298,7 @@ while True:
     if os.getppid() != parent:
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
         kill_group()
-        for _ in range(5):
-            shutil.rmtree(build, ignore_errors=True)
-            if not os.path.lexists(build):
-                break
-            time.sleep(0.02)
+        remove_build()
         os._exit(1)
     time.sleep(0.05)
 """

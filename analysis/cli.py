@@ -1359,7 +1359,14 @@ def _add_study_commands(sub, common) -> None:
 
 def _run(args, study, what: str):
     """run_study with the CLI's progress bar and errors; an interrupt says what is kept."""
-    from .study import StudyError, check_resume, check_scheduler, check_workers, run_study
+    from .study import (
+        StudyError,
+        check_resume,
+        check_scheduler,
+        check_workers,
+        default_workers,
+        run_study,
+    )
 
     try:  # bad input (workers, scheduler, a resume) is refused before anything is said
         check_workers(args.workers, args.scheduler)
@@ -1372,7 +1379,7 @@ def _run(args, study, what: str):
         raise UsageError(str(e)) from e
     bar = _progress(args, what, unit="task")
     if not args.json:
-        where = args.scheduler or f"{args.workers or 'one per core'} local worker(s)"
+        where = args.scheduler or f"{args.workers or default_workers()} local worker(s)"
         print(f"{PROG}: {what}: {len(study.tasks)} tasks on {where}, rows to "
               f"{out / 'results.csv'}", file=sys.stderr)
     logging.getLogger("distributed").setLevel(logging.ERROR)

@@ -1990,7 +1990,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "the upper threshold, descend below the lower). Flown by the full flapping "
                     "model with its actuators and the optic flow sensor, under an LQR on the "
                     "one-wingbeat map that tracks the speed and the commanded climb rate "
-                    "(about 15 s); --guided flies a kinematic guided body instead (constant speed, "
+                    "(seconds once its plant is compiled; the first run compiles it); --guided "
+                    "flies a kinematic guided body instead (constant speed, "
                     "level attitude, first-order climb rate). Exit code 3 if it hits the "
                     "ground.")
     p.add_argument("--speed", default=0.5, metavar="M_S", type=_number(

@@ -2044,9 +2044,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "minimum effort in --beats wingbeats. The optimum is re-simulated, and its "
                     "per-wingbeat kinematics are played open loop on the full flapping model; "
                     "the report says how far that ends from the averaged prediction. "
-                    "In minimum time a climb takes about 15 s, a hop about 1 min, a 90 deg "
-                    "turn about 4 min and a saccade about 4.5 min (2-core machine; the first run "
-                    "for a vehicle compiles its model, about 1 min); --beats is quicker. "
+                    "In minimum time a climb takes about 15 s, a hop about 80 s, a 90 deg "
+                    "turn about 6 min and a saccade about 7 min (2-core machine; the first run "
+                    "for a vehicle compiles its model, about 2 min); --beats is quicker. "
                     "--out DIR writes maneuver_KIND.png and .json. Exit code 4 when the "
                     "maneuver cannot be flown (the message names the constraint).")
     p.add_argument("--kind", required=True, choices=["yaw", "hop", "climb", "saccade"],

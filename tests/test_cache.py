@@ -414,10 +414,9 @@ threading.Thread(target=cache.compile_function,
 """
 
 
-def test_a_compile_whose_process_is_killed_leaves_no_compiler_and_no_build_directory(tmp_path):
-    """The process compiling is killed by SIGKILL (as a study's parent kills a worker: nothing
-    of it runs after): its compiler's supervisor kills the compiler's group and removes the
-    build directory. Before, the compiler ran on and the directory stayed for an hour."""
+def _compiling_in_a_child(tmp_path: Path):
+    """(process, compiler pid, cache directory): a child process compiling as a study's worker
+    does, with the slow compiler surely running and its build directory in the cache."""
     cc, pidfile = _slow_compiler(tmp_path)
     cache_d = tmp_path / "cache"
     env = {**os.environ, cache.ENV: str(cache_d), "CC": str(cc)}
@@ -426,6 +425,18 @@ def test_a_compile_whose_process_is_killed_leaves_no_compiler_and_no_build_direc
     try:
         compiler = _started(pidfile, proc)
         assert [p.name for p in cache_d.iterdir() if p.name.endswith(".tmp")]  # compiling
+    except BaseException:
+        proc.kill()
+        raise
+    return proc, compiler, cache_d
+
+
+def test_a_compile_whose_process_is_killed_leaves_no_compiler_and_no_build_directory(tmp_path):
+    """The process compiling is killed by SIGKILL (as a study's parent kills a worker: nothing
+    of it runs after): its compiler's supervisor kills the compiler's group and removes the
+    build directory. Before, the compiler ran on and the directory stayed for an hour."""
+    proc, compiler, cache_d = _compiling_in_a_child(tmp_path)
+    try:
         proc.kill()
         proc.communicate(timeout=60)
         deadline = time.monotonic() + 30  # the supervisor looks for its parent 20 times a s
@@ -446,14 +457,8 @@ def test_a_stopped_studys_worker_leaves_no_compiler_and_no_build_directory(tmp_p
 
     from analysis.study import _stop_children
 
-    cc, pidfile = _slow_compiler(tmp_path)
-    cache_d = tmp_path / "cache"
-    env = {**os.environ, cache.ENV: str(cache_d), "CC": str(cc)}
-    proc = subprocess.Popen([sys.executable, "-c", _COMPILE_IN_A_THREAD], cwd=REPO, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc, compiler, cache_d = _compiling_in_a_child(tmp_path)
     try:
-        compiler = _started(pidfile, proc)
-        assert [p.name for p in cache_d.iterdir() if p.name.endswith(".tmp")]  # compiling
         worker = psutil.Process(proc.pid)
         worker.suspend()
         _stop_children(worker)

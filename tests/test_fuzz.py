@@ -346,15 +346,20 @@ def option_values(draw):
     return [command, *extra, f"{option}={value}"]
 
 
-@fuzz_settings("numbers")
-@given(option_values())
-def test_any_number_option_is_taken_or_one_clean_refusal(argv):
+def _checks_only() -> dict:
+    """Every command body replaced by its option checks alone (mock.patch.multiple of cli)."""
     targets = {f"cmd_{c}": _checks_of(c) for c in
                ("forces", "simulate", "trim", "stability", "terrain", "wingbeat", "maneuver",
                 "fly", "power_curve", "fit_kinematics")}
     targets.update({"cmd_sweep": _study_checks(cli.sweep_arguments),
                     "cmd_montecarlo": _study_checks(cli.montecarlo_arguments)})
-    with mock.patch.multiple(cli, **targets):
+    return targets
+
+
+@fuzz_settings("numbers")
+@given(option_values())
+def test_any_number_option_is_taken_or_one_clean_refusal(argv):
+    with mock.patch.multiple(cli, **_checks_only()):
         _assert_result_or_refusal(argv, *_vifs(argv))
 
 
@@ -434,12 +439,7 @@ def test_digits_of_other_scripts_are_no_number(command, option, digits):
     extra = {"maneuver": ["--kind", "climb"], "fit-kinematics": ["drosophila_fry2005"],
              "sweep": ["--vary", "wing.length_mm=9,10"] if option != "--vary" else [],
              "simulate": ["--sensors", "ocelli"] if option == "--noise-seed" else []}
-    targets = {f"cmd_{c}": _checks_of(c) for c in
-               ("forces", "simulate", "trim", "stability", "terrain", "wingbeat", "maneuver",
-                "fly", "power_curve", "fit_kinematics")}
-    targets.update({"cmd_sweep": _study_checks(cli.sweep_arguments),
-                    "cmd_montecarlo": _study_checks(cli.montecarlo_arguments)})
-    with mock.patch.multiple(cli, **targets):
+    with mock.patch.multiple(cli, **_checks_only()):
         _refused([command, *extra.get(command, []), f"{option}={value}"], option)
 
 

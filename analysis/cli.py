@@ -1582,14 +1582,14 @@ def load_replay(path: str) -> tuple:
     replay_record writes (_replay_schema), then by the checks of the options it replays
     (--species and --set, --start, --gust, --mismatch, --noise, --duration, --seed), before
     analysis.montecarlo.scenario_of rebuilds the run. One UsageError names the key."""
-    from vifs_sym.params import _read_json
+    from vifs_sym.params import read_json
 
     from .montecarlo import scenario_of
 
     if not os.path.isfile(path):  # False too for a name the OS cannot take
         raise UsageError(f"--replay: {_cut(path)!r} is not a file; expected a worst/*.json of "
                          "vifs montecarlo")
-    rec = _read_json(Path(path), "--replay", expected="a worst/*.json of vifs montecarlo")
+    rec = read_json(Path(path), "--replay", expected="a worst/*.json of vifs montecarlo")
 
     def refuse(key: str, what: str):
         return UsageError(f"--replay: {_cut(path)!r}: {key} {what}")

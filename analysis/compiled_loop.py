@@ -59,7 +59,7 @@ from vifs_sym.generator import TORQUE_COMMAND
 from vifs_sym.integrators import (
     SimResult,
     SimulationError,
-    _bind_buffer,
+    bind_buffer,
     check_result,
     compile_function,
 )
@@ -298,7 +298,7 @@ class CompiledLoop:
         def rows(a, j, steps=1):  # chunk j's rows of a run-long array
             return a[j * C * steps:(j + 1) * C * steps]
 
-        buf, evaluate = _bind_buffer(
+        buf, evaluate = bind_buffer(
             self.function, [*start, *(rows(a, 0) for a in mapped), self.pack_constants()],
             [rows(a, 0, s) for a, s in per_beat])
         diverged, flown = None, n

@@ -22,7 +22,7 @@ from ocp.exact_plan import sqp_outcome
 from vifs_sym.body import BODY
 
 from .closed_loop import ATTITUDE_TOL, POSITION_TOL, STATE_SI, VELOCITY_TOL, FlightResult
-from .plots import LEFT, RIGHT, _figure
+from .plots import LEFT, RIGHT, figure
 
 
 def _signed(v: float, fmt: str = "+g") -> str:
@@ -198,7 +198,7 @@ def format_flight(r: FlightResult) -> str:
 
 def flight_figure(r: FlightResult):
     lg, T = r.log, r.design.period
-    fig = _figure(7.0, 8.5)
+    fig = figure(7.0, 8.5)
     ax_a, ax_p = fig.subplots(2, 1, sharex=True)
     t = lg.t_fine * 1e3
     orbit = r.design.x_orbit
@@ -228,7 +228,7 @@ def flight_figure(r: FlightResult):
 
 def path_figure(r: FlightResult):
     lg = r.log
-    fig = _figure(6.0, 7.0)
+    fig = figure(6.0, 7.0)
     ax = fig.add_subplot(projection="3d")
     P = lg.x_fine[:, BODY.indices("position")] * 1e3
     ax.plot(P[:, 0], P[:, 1], P[:, 2], lw=0.8, color=LEFT)
@@ -248,7 +248,7 @@ def path_figure(r: FlightResult):
 
 def commands_figure(r: FlightResult):
     lg, T = r.log, r.design.period
-    fig = _figure(7.5, 8.5)
+    fig = figure(7.5, 8.5)
     ax_v, ax_t = fig.subplots(2, 1, sharex=True)
     tb = (np.arange(len(lg.v)) + 0.5) * T * 1e3
     for j, a in enumerate(AXES):
@@ -288,7 +288,7 @@ def estimates_figure(r: FlightResult):
     lg = r.log
     names = [n for n in ("roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz")
              if n in lg.estimate_names]
-    fig = _figure(8.0, 8.5)
+    fig = figure(8.0, 8.5)
     axes = fig.subplots(3, 3, sharex=True).ravel()
     t = lg.t[:-1] * 1e3
     for ax, n in zip(axes, names, strict=False):

@@ -26,7 +26,7 @@ from ocp.maneuver_verify import verify
 from vifs_sym.body import BODY
 from vifs_sym.controls import CONTROL_PARAMS, control_layout
 
-from .plots import LEFT, RIGHT, _figure
+from .plots import LEFT, RIGHT, figure
 
 # starting horizons (wingbeats) of the minimum-time search for the standard sizes: a 90 deg
 # cone turn fits in 40 at minimum effort, the hop of 33 mm in 30, the climb of 33 mm in 20
@@ -166,7 +166,7 @@ def maneuver_figure(report: ManeuverReport) -> Figure:
     (solid), and the per-wingbeat control parameters with the peak actuator input."""
     r, pb = report.result, report.playback
     t_ms = pb.t * 1e3
-    fig = _figure(9.5, 9.0)
+    fig = figure(9.5, 9.0)
     ax_p, ax_a, ax_z, ax_t = fig.subplots(4, 1, sharex=True)
     colors = ("tab:red", "tab:green", "tab:blue")
     for name, c in zip(("x", "y", "z"), colors, strict=True):

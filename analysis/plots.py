@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 LEFT, RIGHT = "tab:blue", "tab:orange"
 
 
-def _figure(height: float, width: float = 7.0) -> Figure:
+def figure(height: float, width: float = 7.0) -> Figure:
     fig = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)
     return fig
@@ -30,7 +30,7 @@ def wingbeat_figure(result, species: str, n_beats: int = 2) -> Figure:
     o = {name: result.o(name)[sl] for name in
          ("stroke_l", "rotation_l", "stroke_r", "rotation_r", "lift_l", "lift_r",
           "drag_l", "drag_r")}
-    fig = _figure(7.0, 8.5)
+    fig = figure(7.0, 8.5)
     ax_q, ax_l, ax_d = fig.subplots(3, 1, sharex=True)
     # the right wing is drawn thinner on top, so that two coincident traces both stay visible
     for side, color, lw in (("l", LEFT, 2.6), ("r", RIGHT, 1.2)):
@@ -85,7 +85,7 @@ def trajectory_figure(result, species: str) -> Figure:
     on its own scale (the height, ~100 mm, would flatten a drift of a few mm), the inertial
     velocity (mm/s) and the attitude (deg)."""
     t_ms = result.t * 1e3
-    fig = _figure(8.5)
+    fig = figure(8.5)
     ax_p, ax_z, ax_v, ax_a = fig.subplots(4, 1, sharex=True)
     for name, color in XYZ_COLORS[:2]:
         ax_p.plot(t_ms, (result.s(name) - result.s(name)[0]) * 1e3, color=color,
@@ -113,7 +113,7 @@ def eigenvalue_figure(species: str, groups: dict[str, np.ndarray], floquet=None,
                       frequency: float | None = None) -> Figure:
     """Eigenvalues of the averaged model (one marker per subsystem) and, if given, the Floquet
     exponents log(mu)/T of the full periodic model, in the complex plane (1/s)."""
-    fig = _figure(5.0, 6.5)
+    fig = figure(5.0, 6.5)
     ax = fig.subplots()
     markers = iter("osd^v")
     for name, lam in groups.items():
@@ -148,7 +148,7 @@ def mode_shapes_figure(species: str, modes: dict[str, list], states: dict[str, l
     """|eigenvector| of every mode in scaled units (velocities / (L f), rates / f, angles in
     rad; each tick says its scale), one panel per subsystem, each mode normalised to its
     largest component."""
-    fig = _figure(3.2 * len(modes) + 0.4, 7.5)
+    fig = figure(3.2 * len(modes) + 0.4, 7.5)
     axes = np.atleast_1d(fig.subplots(len(modes), 1))
     for ax, (name, ms) in zip(axes, modes.items(), strict=True):
         lam, vec = np.linalg.eig(A[name])
@@ -182,7 +182,7 @@ def bode_figure(title: str, bode, pairs: list[tuple[int, int]] | None = None,
     visible, and phases that coincide are said to."""
     n_out, n_in = bode.response.shape[1:]
     pairs = pairs or [(i, j) for i in range(n_out) for j in range(n_in)]
-    fig = _figure(6.5, 8.0)
+    fig = figure(6.5, 8.0)
     ax_m, ax_p = fig.subplots(2, 1, sharex=True)
     scale, ref = unit
     mag = 20 * np.log10(np.maximum(np.abs(bode.response) * scale, 1e-300))
@@ -290,7 +290,7 @@ def sensors_figure(result, species: str, sensors, environment=None) -> Figure:
     true rates with their bias calibrated out; other sensors as they read. environment: the model's
     (its sky and magnetic field set the gains; default the standard ones)."""
     t_ms = result.t[:-1] * 1e3
-    fig = _figure(2.6 * len(sensors) + 0.6, 9.0)
+    fig = figure(2.6 * len(sensors) + 0.6, 9.0)
     axes = np.atleast_1d(fig.subplots(len(sensors), 1, sharex=True))
     for ax, s in zip(axes, sensors, strict=True):
         kind = type(s).__name__
@@ -327,7 +327,7 @@ def sensors_figure(result, species: str, sensors, environment=None) -> Figure:
 def power_curve_figure(species: str, points, torque_limited: bool) -> Figure:
     """Aerodynamic and actuator power (W/kg of body) and the body pitch over airspeed, of the
     forward-flight trims (ocp.trim.power_curve); speeds without a trim are marked on the axis."""
-    fig = _figure(5.0)
+    fig = figure(5.0)
     ax, ax2 = fig.subplots(2, 1, sharex=True)
     ok = [p for p in points if p.trim is not None]
     speed = np.array([p.speed for p in ok])

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from matplotlib.figure import Figure
 
-from .plots import _figure
+from .plots import figure
 from .sweep import SUBSYSTEMS
 
 # unit suffixes of the study's keys (preset fields, outputs) as they read on an axis
@@ -39,7 +39,7 @@ def sweep_figure(rows: list[dict], keys: list[str], output: str, grid: bool) -> 
     Two on a grid: a heat map of the output (failed points blank). A random sample of two or
     more: the output's colour over the first two fields."""
     ok = [r for r in rows if r["status"] == "ok"]
-    fig = _figure(4.5, 6.5)
+    fig = figure(4.5, 6.5)
     ax = fig.subplots()
     if len(keys) == 2 and grid:
         xs = sorted({r[keys[0]] for r in rows})
@@ -83,7 +83,7 @@ def eigenvalue_loci_figure(rows: list[dict], key: str) -> Figure:
     """The averaged model's eigenvalues of each subsystem in the complex plane, coloured by
     the varied field."""
     ok = [r for r in rows if r["status"] == "ok"]
-    fig = _figure(4.5, 9.0)
+    fig = figure(4.5, 9.0)
     axes = fig.subplots(1, len(SUBSYSTEMS))
     vals = [_value(r, key) for r in ok]
     for ax, (name, n) in zip(axes, SUBSYSTEMS.items(), strict=True):
@@ -108,7 +108,7 @@ def montecarlo_figure(rows: list[dict], setup: dict | None = None) -> Figure:
     from matplotlib.ticker import MaxNLocator
 
     controllers = sorted({r["controller"] for r in rows})
-    fig = _figure(3.8, 11.0)
+    fig = figure(3.8, 11.0)
     axes = fig.subplots(1, 3)
     panels = (("recovery_time_s", "recovery time (ms)", 1e3),
               ("peak_torque_to_limit", "peak commanded torque / limit", 1.0),

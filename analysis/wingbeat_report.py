@@ -33,7 +33,7 @@ from ocp.wingbeat_kinematic import KinematicProblem, KinematicSolution
 from ocp.wingbeat_verify import Verification, measure_kinematics, verify_free, verify_kinematic
 from vifs_sym.kinematics import kinematics_layout
 
-from .plots import _figure
+from .plots import figure
 from .units import prefixed, quantity
 
 FREE, KIN, TRIM = "tab:blue", "tab:orange", "0.45"
@@ -363,7 +363,7 @@ def wingbeat_figure(report: WingbeatReport) -> Figure:
     fr, kn = report.free, report.kinematic
     runs = [("free optimum", FREE, "-", fr.verification.traces),
             ("kinematic optimum", KIN, "--", kn.verification.traces)]
-    fig = _figure(10.0, 8.5)
+    fig = figure(10.0, 8.5)
     axes = fig.subplots(5, 1, sharex=True)
     ax_s, ax_r, ax_a, ax_u, ax_f = axes
     lim = report.torque_limit * 1e6

@@ -76,7 +76,7 @@ import vifs_sym as vs  # noqa: E402
 from analysis.closed_loop import ClosedLoop, Scenario  # noqa: E402
 from analysis.compiled_loop import CompiledLoop  # noqa: E402
 from vifs_sym import integrators  # noqa: E402
-from vifs_sym.integrators import _bind_buffer  # noqa: E402
+from vifs_sym.integrators import bind_buffer  # noqa: E402
 
 FEEDBACKS = ("truth", "onboard")
 # (aim, sense): reached >= aim, or reached <= aim
@@ -108,7 +108,7 @@ def bound_compute(fn: ca.Function, args: list[np.ndarray]):
     from Python costs), as a callable that keeps the buffer alive."""
     args = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in args]
     results = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-    buf, evaluate = _bind_buffer(fn, args, results)
+    buf, evaluate = bind_buffer(fn, args, results)
 
     def compute():  # evaluate needs the buffer alive
         buf.bound_arrays  # noqa: B018

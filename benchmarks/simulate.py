@@ -58,7 +58,7 @@ from scipy.integrate import solve_ivp  # noqa: E402
 
 import vifs_sym as vs  # noqa: E402
 from vifs_sym import integrators  # noqa: E402
-from vifs_sym.integrators import Simulator, _bind_buffer  # noqa: E402
+from vifs_sym.integrators import Simulator, bind_buffer  # noqa: E402
 
 # (aim, sense): reached >= aim, or reached <= aim
 AIMS = {"compiled_vs_vm": (5.0, ">="), "compiled_vs_numpy_rk4": (300.0, ">="),
@@ -315,7 +315,7 @@ def step_costs(sim, repeats) -> dict:
     U = np.ascontiguousarray(np.broadcast_to(u, (S, m.nu)))
     args = [x, U, p.copy(), np.zeros(1), np.array([h])]
     results = [np.empty(beat.nnz_out(i)) for i in range(beat.n_out())]
-    buf, compute = _bind_buffer(beat, args, results)
+    buf, compute = bind_buffer(beat, args, results)
     sim.step(x)
     compute()
     assert np.array_equal(results[0], sim.step(x))  # the same wingbeat
@@ -354,7 +354,7 @@ def first_and_repeated_run(m, S, n_beats, repeats) -> dict:
             np.ascontiguousarray(np.broadcast_to(m.p0, (n_beats, m.param.size))),
             h * S * np.arange(n_beats), np.full(n_beats, h)]
     results = [np.empty(acc.nnz_out(i)) for i in range(acc.n_out())]
-    buf, evaluate = _bind_buffer(acc, args, results)
+    buf, evaluate = bind_buffer(acc, args, results)
     t0 = time.perf_counter()
     evaluate()
     t_acc_first = time.perf_counter() - t0

@@ -71,7 +71,7 @@ from vifs_sym.body import BODY
 
 from .design import DesignModel
 from .maneuver import GROUPS
-from .nmpc import NonlinearMPC, _Mapped
+from .nmpc import MappedFunction, NonlinearMPC
 from .tracking import Plan
 
 PLAN_MODELS = ("averaged", "exact")
@@ -152,7 +152,7 @@ class ExactPlanProblem:
         fn = ca.Function(f"exact_plan_torque_{design.insect.name}_{tq.n_phase}", [v, vp],
                          [u, ca.densify(ca.jacobian(u, v)), ca.densify(ca.jacobian(u, vp))])
         self.chunk = nm.N  # the predictor's mapped values take the NMPC's horizon of rows
-        self._torque = _Mapped(fn.map(self.chunk), compiled)
+        self._torque = MappedFunction(fn.map(self.chunk), compiled)
         self._qp = {}
 
     # --- evaluation in chunks of the mapped Functions' size --------------------------------

@@ -108,12 +108,12 @@ class LinearMPC(Controller):
         lo, hi = control_bounds(design.insect)
         smax = design.insect.limits.stroke_max
         M = design.mixer
-        reach_rows, reach_0 = _stroke_reach_rows(design.z_orbit, M)
+        reach_rows, reach_0 = stroke_reach_rows(design.z_orbit, M)
         # the torque rows that can bind: at each modelled phase and channel only the limit on
         # the side the hover torque is on, and only where it is within `torque_window` of
         # the limit (rows further off would need a change of more than that; the predicted
         # torque at every phase is checked after each solve, stats["predicted_torque"])
-        keep = [r for r in _phase_rows(tq.n_phase, torque_phases)
+        keep = [r for r in phase_rows(tq.n_phase, torque_phases)
                 if abs(tq.u0[r]) >= (1 - torque_window) * tq.limit]
         sign = np.sign(tq.u0[keep])[:, None]
         Tv, Tp = sign * tq.Tv[keep] / tq.limit, sign * tq.Tp[keep] / tq.limit
@@ -259,7 +259,7 @@ class LinearMPC(Controller):
         return (self._F0 @ e0 + self._Fc @ self._c.value)[:self._m]
 
 
-def _phase_rows(n_phase: int, used: int) -> list[int]:
+def phase_rows(n_phase: int, used: int) -> list[int]:
     """The rows (4 channels a phase) of `used` of the torque model's n_phase phases, equally
     spaced (every one where used >= n_phase)."""
     step = max(1, n_phase // max(used, 1))
@@ -273,7 +273,7 @@ def _csc(M) -> sp.csc_matrix:
                          shape=M.shape)
 
 
-def _stroke_reach_rows(z_orbit, M):
+def stroke_reach_rows(z_orbit, M):
     """(rows, offset): the four stroke reaches of z = z_orbit + M v as offset + rows @ v
     (they are linear in z)."""
     base = stroke_extents(np.asarray(z_orbit, float))

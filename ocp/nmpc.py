@@ -83,17 +83,17 @@ from vifs_sym.body import BODY
 from vifs_sym.cache import compile_function, native_flags
 from vifs_sym.controls import ControlMap, control_bounds, control_layout
 from vifs_sym.generator import CommandedModel
-from vifs_sym.integrators import _bind_buffer, explicit_rk_step
+from vifs_sym.integrators import bind_buffer, explicit_rk_step
 
 from .design import PREVIOUS, DesignModel
 from .lqr import AXIS_SCALES, LQR, Controller, Weights, bryson_weights, state_scales
-from .mpc import _phase_rows, _stroke_reach_rows
+from .mpc import phase_rows, stroke_reach_rows
 
 PREDICTIONS = ("wingbeat", "averaged")
 QP_SOLVERS = ("hpipm",)
 
 
-class _Mapped:
+class MappedFunction:
     """A compiled Function of N columns of inputs called through a buffer bound once to NumPy
     arrays: inputs (N, n_i) C-order arrays (CasADi's column-major (n_i, N)), outputs likewise.
     cpu: compiled for this machine's CPU type (vifs_sym.cache.native_flags), else plain -O1."""
@@ -103,7 +103,7 @@ class _Mapped:
         self.fn = compile_function(fn, flags) if compiled else fn
         self.args = [np.zeros((fn.size2_in(i), fn.size1_in(i))) for i in range(fn.n_in())]
         self.res = [np.zeros((fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]
-        self._buf, self._eval = _bind_buffer(self.fn, self.args, self.res)
+        self._buf, self._eval = bind_buffer(self.fn, self.args, self.res)
 
     def __call__(self, *inputs):
         for a, x in zip(self.args, inputs, strict=True):
@@ -148,11 +148,11 @@ class WingbeatPrediction:
                                [XX[:, -1], ca.densify(JJ[:, -(nx + 2 * na):])])
         only = ca.Function(f"nmpc_wingbeat_{tag}", [X0, V, VP], [XV[:, -1]])
         self.single_jacobian = with_jac  # one node, uncompiled: for checks
-        self._jac = _Mapped(with_jac.map(nj), compiled, cpu=True) if nj else None
+        self._jac = MappedFunction(with_jac.map(nj), compiled, cpu=True) if nj else None
         # one node (the NMPC's feedback phase): the same library where nj == 1
         self._jac1 = (None if not nj else self._jac if nj == 1 else
-                      _Mapped(with_jac.map(1), compiled, cpu=True))
-        self._val = _Mapped(only.map(horizon), compiled, cpu=True)
+                      MappedFunction(with_jac.map(1), compiled, cpu=True))
+        self._val = MappedFunction(only.map(horizon), compiled, cpu=True)
 
     def values(self, X, V, VP) -> np.ndarray:
         """(N, nx): x(T) from each node's (x, v, v_prev) rows."""
@@ -227,8 +227,8 @@ class AveragedPrediction:
         flow = ca.Function(f"nmpc_averaged{n_phase}_{steps}_{ins.name}", [xb, v], [y])
         jac = ca.Function(f"nmpc_averaged{n_phase}_zoh_{ins.name}", [xb, v],
                           [ca.densify(E[:nb, :nb]), ca.densify(E[:nb, nb:])])
-        self._flow = _Mapped(flow.map(horizon), compiled) if not correct else None
-        self._jac = _Mapped(jac.map(horizon), compiled)
+        self._flow = MappedFunction(flow.map(horizon), compiled) if not correct else None
+        self._jac = MappedFunction(jac.map(horizon), compiled)
         st = design.model.state
         self.body = [self.names.index(n) for n in BODY.names]
         self.wings = [i for i, n in enumerate(self.names) if n not in BODY.names]
@@ -343,7 +343,7 @@ class NonlinearMPC(Controller):
         # LinearMPC's rows: on the side, and at the phases, where the hover torque is within
         # torque_window of the limit (both signs at every phase made the QP 4x larger and
         # held the limit no better: the flown peak is checked exactly below)
-        keep = [r for r in _phase_rows(tq.n_phase, torque_phases)
+        keep = [r for r in phase_rows(tq.n_phase, torque_phases)
                 if abs(tq.u0[r]) >= (1 - torque_window) * tq.limit]
         self.keep, self.sign = keep, np.sign(tq.u0[keep])
         vs_, vps = ca.SX.sym("v", na), ca.SX.sym("vp", na)
@@ -353,14 +353,14 @@ class NonlinearMPC(Controller):
         torque = ca.Function(f"nmpc_torque_{design.insect.name}_{len(keep)}", [vs_, vps],
                              [u, ca.densify(ca.jacobian(u, vs_)),
                               ca.densify(ca.jacobian(u, vps))])
-        self._torque_n = (_Mapped(torque.map(self.n_t), compiled, cpu=True) if self.n_t
+        self._torque_n = (MappedFunction(torque.map(self.n_t), compiled, cpu=True) if self.n_t
                           else None)
         # the first node's alone, from the estimate's previous command (the feedback phase)
         self._torque_1 = ((self._torque_n if self.n_t == 1 else
-                           _Mapped(torque, compiled, cpu=True)) if self.n_t else None)
+                           MappedFunction(torque, compiled, cpu=True)) if self.n_t else None)
         peak = ca.Function(f"nmpc_torque_peak_{design.insect.name}", [vs_, vps],
                            [ca.mmax(ca.fabs(tq.exact(vs_, vps)))])
-        self._peak = _Mapped(peak, compiled)
+        self._peak = MappedFunction(peak, compiled)
         self.lo, self.hi = control_bounds(design.insect)
         # the rotation timing within max_rotation_timing of the orbit's, as the planner bounds
         # it: the axis moves the mean wrench little per radian, and an unbounded QP took it to
@@ -379,7 +379,7 @@ class NonlinearMPC(Controller):
         self._stroke_pairs = [(lay.index(f"amplitude_{w}"), lay.index(f"offset_{w}"))
                               for w in ("left", "right")]
         self.smax = design.insect.limits.stroke_max
-        self.reach_rows, self.reach_0 = _stroke_reach_rows(design.z_orbit, design.mixer)
+        self.reach_rows, self.reach_0 = stroke_reach_rows(design.z_orbit, design.mixer)
         self._build_qp(qp_options or {})
         self.reset()
 
@@ -535,7 +535,7 @@ class NonlinearMPC(Controller):
                        "q": np.zeros(0), "p": np.zeros(0)}
         S = self.solver
         self._qp_out = {S.name_out(i): np.zeros(S.nnz_out(i)) for i in range(S.n_out())}
-        self._qp_buffer, self._qp_eval_bound = _bind_buffer(
+        self._qp_buffer, self._qp_eval_bound = bind_buffer(
             S, [self._qp_in[S.name_in(i)] for i in range(S.n_in())],
             [self._qp_out[S.name_out(i)] for i in range(S.n_out())])
         self._qp_res = [memoryview(self._qp_out[S.name_out(i)]) for i in range(S.n_out())]

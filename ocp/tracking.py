@@ -49,7 +49,7 @@ from vifs_sym.body import BODY
 from vifs_sym.controls import CONTROLS
 from vifs_sym.forward import MAX_SPEED
 from vifs_sym.kinematics import PRESET_ATTRIBUTE
-from vifs_sym.params import ParameterError, _read_json, _shown, schema
+from vifs_sym.params import ParameterError, read_json, schema, shown
 
 from .design import AXES, PREVIOUS, DesignModel
 from .lqr import Controller
@@ -135,7 +135,7 @@ def load_plan(path, label: str = "plan") -> dict:
     from .maneuver import KINDS
 
     name = repr(str(path))
-    rec = _read_json(Path(path), label, expected="a maneuver_KIND.json of vifs maneuver --out")
+    rec = read_json(Path(path), label, expected="a maneuver_KIND.json of vifs maneuver --out")
 
     def refuse(key: str, what: str):
         return ParameterError(f"{label}: {name}: {key} {what}", field=key)
@@ -160,7 +160,7 @@ def load_plan(path, label: str = "plan") -> dict:
     kind = maneuver.get("kind", rec.get("kind", "plan"))
     # a label for the reports: a standard kind or one of the user's own (docs/your-own-work.md)
     if not (isinstance(kind, str) and 0 < len(kind) <= 40 and kind.isprintable()):
-        raise refuse(where + "maneuver.kind", f"= {_shown(kind)}; expected the maneuver's name "
+        raise refuse(where + "maneuver.kind", f"= {shown(kind)}; expected the maneuver's name "
                                               f"(e.g. {', '.join(KINDS)}), at most 40 "
                                               "printable characters")
     return {"x": x, "z": z, "kind": kind}
@@ -179,7 +179,7 @@ def _plan_table(res: dict, key: str, columns, limits, refuse) -> np.ndarray:
     bad = next(((k, v) for k, r in enumerate(rows) for v in r
                 if isinstance(v, bool) or not isinstance(v, int | float)), None)
     if bad is not None:  # (an integer of more digits than Python reads is kept as a string)
-        raise refuse(key, f"row {bad[0]}: {_shown(bad[1])} is not a number")
+        raise refuse(key, f"row {bad[0]}: {shown(bad[1])} is not a number")
     try:
         a = np.array(rows, float)
     except OverflowError:  # an integer past any float

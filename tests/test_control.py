@@ -38,7 +38,7 @@ from ocp.kalman import (
     process_covariance,
 )
 from ocp.lqr import AXIS_SCALES, LQR, state_scales
-from ocp.mpc import LinearMPC, _phase_rows
+from ocp.mpc import LinearMPC, phase_rows
 from vifs_sym.controls import control_bounds, stroke_extents
 from vifs_sym.integrators import Simulator
 from vifs_sym.sensors import make_sensors
@@ -496,7 +496,7 @@ def limits_hold(mpc, s, V, margin):
     lo, hi = control_bounds(d.insect)
     smax = d.insect.limits.stroke_max
     tq = d.torque
-    keep = _phase_rows(tq.n_phase, 16)
+    keep = phase_rows(tq.n_phase, 16)
     v_prev = s[d.index([f"{a}_previous" for a in d.axes])]
     for j, v in enumerate(V):
         z = d.command(v)
@@ -561,7 +561,7 @@ def test_mpc_keeps_the_predicted_torque_inside_the_margin(design, mpc):
     tolerance) without slack, and differs from the LQR's."""
     s = deviation(design, **LARGE_STARTS[0])
     tq = design.torque
-    keep = _phase_rows(tq.n_phase, 16)
+    keep = phase_rows(tq.n_phase, 16)
     v_lqr = mpc.lqr.step(s)
     assert np.max(np.abs(tq.u0 + tq.Tv @ v_lqr)) > 1.5 * tq.limit
     mpc.reset()

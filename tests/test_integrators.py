@@ -374,13 +374,13 @@ def test_a_diverging_run_stops_at_the_first_check(blowfly, monkeypatch):
     sim = Simulator(m, 40, compiled=False)
     u = np.full(4, 1.0)
     evaluated = []
-    bind = integrators._bind_buffer
+    bind = integrators.bind_buffer
 
     def counting_bind(*args):
         buf, evaluate = bind(*args)
         return buf, lambda: evaluated.append(1) or evaluate()
 
-    monkeypatch.setattr(integrators, "_bind_buffer", counting_bind)
+    monkeypatch.setattr(integrators, "bind_buffer", counting_bind)
     with pytest.raises(SimulationError, match=r"\(step (\d+) of 40000\)") as e:
         sim.run(1000, u=u)
     assert len(evaluated) == Simulator.CHECK_BEATS < 1000

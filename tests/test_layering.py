@@ -49,6 +49,15 @@ def project_modules(root: Path, packages=PACKAGES) -> dict[str, Path]:
     return out
 
 
+def _source(package: str, node: ast.ImportFrom) -> str:
+    """The absolute module of `from ... import`, written relative to `package` or not."""
+    if not node.level:
+        return node.module
+    base = package.split(".")
+    base = base[:len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 class _Collector(ast.NodeVisitor):
     def __init__(self, module: str, is_package: bool, known: set[str], path: str):
         self.module, self.known, self.path = module, known, path
@@ -71,12 +80,7 @@ class _Collector(ast.NodeVisitor):
             self._add(alias.name, node)
 
     def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
-        if node.level:
-            base = self.package.split(".")
-            base = base[:len(base) - (node.level - 1)]
-            source = ".".join(base + ([node.module] if node.module else []))
-        else:
-            source = node.module
+        source = _source(self.package, node)
         if source == "__future__":
             return
         # `from X import n`: n is either a submodule of X (then that module is what is used) or
@@ -208,6 +212,39 @@ def slow_imports_at_start(modules, imports, entry: str = CLI,
             if i.module in start and not i.lazy and _in(i.target, library)]
 
 
+def _private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def private_uses(modules: dict[str, Path], root: Path = ROOT) -> list[str]:
+    """Every use of another project module's private name (one with a leading underscore):
+    `from m import _x`, and `m._x` where m is a name bound to a project module by an import
+    (`import a.m as m`, `from a import m`). A module's own private names are its business."""
+    out = []
+    for name, path in modules.items():
+        tree = ast.parse(path.read_text(), filename=str(path))
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        where = path.relative_to(root)
+        bound = {}  # local name -> the project module it stands for
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                bound.update({a.asname: a.name for a in node.names
+                              if a.asname and a.name in modules})
+            elif isinstance(node, ast.ImportFrom):
+                source = _source(package, node)
+                for a in node.names:
+                    if f"{source}.{a.name}" in modules:
+                        bound[a.asname or a.name] = f"{source}.{a.name}"
+                    elif source in modules and source != name and _private(a.name):
+                        out.append(f"{where}:{node.lineno}: from {source} import {a.name}")
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and _private(node.attr)
+                    and isinstance(node.value, ast.Name) and node.value.id in bound
+                    and bound[node.value.id] != name):
+                out.append(f"{where}:{node.lineno}: {bound[node.value.id]}.{node.attr}")
+    return sorted(out)
+
+
 def _report(what: str, found: list[str]) -> str:
     return what + ":\n  " + "\n  ".join(found)
 
@@ -274,6 +311,27 @@ def test_checker_finds_each_kind_of_violation(tmp_path):
         "low.b imports control at module level, low/b.py:1"]
 
 
+def test_checker_finds_private_names_used_across_modules(tmp_path):
+    """A private name imported from another module, or read through a module bound by an
+    import, is found with its file and line; a module's own, a dunder and a public name are
+    not."""
+    _write(tmp_path, {
+        "low/__init__.py": "",
+        "low/a.py": "_X = 1\nY = 2\n\ndef _f():\n    return _X\n",
+        "low/b.py": """\
+            from . import a
+            from .a import Y, _f
+            import low.a as la
+
+            def g():
+                return a._X + la._f() + a.Y + a.__name__.count("x") + Y
+            """,
+    })
+    modules, _ = scan(tmp_path, ("low",))
+    assert private_uses(modules, tmp_path) == [
+        "low/b.py:2: from low.a import _f", "low/b.py:6: low.a._X", "low/b.py:6: low.a._f"]
+
+
 def test_checker_reads_this_project():
     """The scan sees imports that are known to be there (so the rules below are not passing
     on an empty list): vifs_sym.model's module-level `from . import actuator as act`, and
@@ -305,6 +363,14 @@ def test_no_import_cycles():
     modules, imports = scan()
     found = import_cycles(modules, imports)
     assert not found, _report("import cycles among the project's modules", found)
+
+
+def test_no_module_uses_another_modules_private_name():
+    """A name with a leading underscore is its module's own; what other modules need is made
+    public where it is defined."""
+    modules, _ = scan()
+    found = private_uses(modules)
+    assert not found, _report("private names used outside their module", found)
 
 
 def test_cli_start_up_does_not_import_python_control():

@@ -301,7 +301,7 @@ class Simulator:
         self._beat_u = np.zeros((S, m.nu))
         self._beat_p = np.zeros(m.param.size)
         self._beat_t0, self._beat_h, self._beat_end = np.zeros(1), np.zeros(1), np.zeros(m.nx)
-        self._beat_buffer, self._beat_eval = _bind_buffer(  # both: evaluate needs the buffer
+        self._beat_buffer, self._beat_eval = bind_buffer(  # both: evaluate needs the buffer
             self.beat, [self._beat_x[0], self._beat_u, self._beat_p, self._beat_t0, self._beat_h],
             [self._beat_end, self._beat_x[1:], self._beat_y])
         self.beat_states = _read_only(self._beat_x)
@@ -402,7 +402,7 @@ class Simulator:
         ny = Y.shape[1]
         # Wingbeat k reads its start state from row k S of X and writes rows k S + 1 .. (k+1) S:
         # the rows of a C-order array are the columns of CasADi's column-major matrices.
-        buf, evaluate = _bind_buffer(self.beat, [X[0], U[:S], p, T0[:1], np.array([h])],
+        buf, evaluate = bind_buffer(self.beat, [X[0], U[:S], p, T0[:1], np.array([h])],
                                      [np.empty(nx), X[1:S + 1], Y[:S]])
         xs, ys, us, ts = (memoryview(a.reshape(-1)) for a in (X, Y, U, T0))
         t = t0 + h * np.arange(N + 1)
@@ -454,7 +454,7 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return view
 
 
-def _bind_buffer(fn: ca.Function, args: list[np.ndarray], results: list[np.ndarray]):
+def bind_buffer(fn: ca.Function, args: list[np.ndarray], results: list[np.ndarray]):
     """(FunctionBuffer, evaluate) of fn bound to NumPy memory, without conversion to DM.
 
     Each argument and result is given as its transpose in C order (rows = columns of the CasADi

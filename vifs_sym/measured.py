@@ -46,7 +46,7 @@ from .kinematics import (
     FourierKinematics,
     kinematics_layout,
 )
-from .params import ParameterError, _read_toml, schema
+from .params import ParameterError, read_toml, schema
 
 WINGS = ("left", "right")
 MAX_HARMONICS = 200
@@ -102,7 +102,7 @@ def load_kinematics(path) -> MeasuredKinematics:
         path = SHIPPED / f"{path}.toml"
     path = Path(path)
     where = f"kinematics: {path.name}"
-    data = _read_toml(path, label="kinematics")
+    data = read_toml(path, label="kinematics")
 
     def refuse(field: str, what: str):
         return ParameterError(f"{where}: {field} {what}", field=field)

@@ -55,7 +55,7 @@ class ParameterError(ValueError):
 MAX_FILE_BYTES = 1 << 20
 
 
-def _shown(value, limit: int = 40) -> str:
+def shown(value, limit: int = 40) -> str:
     """repr(value), cut where it is long (a 400-digit number, a deeply nested list) so that a
     message stays one readable line."""
     try:
@@ -285,7 +285,7 @@ class Insect:
         presets = list_presets()
         if not isinstance(name, str) or name not in presets:
             raise ParameterError(
-                f"species: no preset named {_shown(name)}; expected one of {', '.join(presets)}",
+                f"species: no preset named {shown(name)}; expected one of {', '.join(presets)}",
                 field="species")
         return Insect.from_toml(SPECIES_DIR / f"{name}.toml")
 
@@ -308,7 +308,7 @@ class Insect:
         too large, not UTF-8, not TOML, a bad value) is a ParameterError naming the file and
         the field."""
         path = Path(path)
-        return Insect.from_dict(_read_toml(path), source=str(path))
+        return Insect.from_dict(read_toml(path), source=str(path))
 
     @staticmethod
     def from_dict(data: dict, source: str = "", where: str | None = None) -> Insect:
@@ -316,15 +316,15 @@ class Insect:
         if where is None:
             where = Path(source).name if source else "preset"
         if not isinstance(data, dict):
-            raise ParameterError(f"{where}: {_shown(data)}; expected a dictionary of sections "
+            raise ParameterError(f"{where}: {shown(data)}; expected a dictionary of sections "
                                  "(what a TOML file holds)", field=None)
         meta = data.get("meta", {})
         if not isinstance(meta, dict):
-            raise ParameterError(f"{where}: meta = {_shown(meta)}; expected a section [meta] "
+            raise ParameterError(f"{where}: meta = {shown(meta)}; expected a section [meta] "
                                  "with name and description", field="meta")
         for key in ("name", "description"):
             if key in meta and not isinstance(meta[key], str):
-                raise ParameterError(f"{where}: meta.{key} = {_shown(meta[key])}; expected a "
+                raise ParameterError(f"{where}: meta.{key} = {shown(meta[key])}; expected a "
                                      "string", field=f"meta.{key}")
         for section in data:
             if section != "meta" and section not in _SECTIONS:
@@ -338,7 +338,7 @@ class Insect:
             if table is None:
                 raise ParameterError(f"{where}: missing section [{section}]", field=section)
             if not isinstance(table, dict):
-                raise ParameterError(f"{where}: {section} = {_shown(table)}; expected a section "
+                raise ParameterError(f"{where}: {section} = {shown(table)}; expected a section "
                                      f"[{section}] of keys", field=section)
             fields = [f for f in _SCHEMA if f.section == section]
             known = {f.key for f in fields}
@@ -382,7 +382,7 @@ class Insect:
             section, _, key = str(dotted).partition(".")
             if (section, key) not in _BY_KEY:
                 keys = ", ".join(f"{f.section}.{f.key}" for f in _SCHEMA)
-                raise ParameterError(f"unknown parameter {_shown(dotted)}; expected one of "
+                raise ParameterError(f"unknown parameter {shown(dotted)}; expected one of "
                                      f"{keys}", field=str(dotted))
             data.setdefault(section, {})[key] = _plain(value)
         return Insect.from_dict(data, source=self.source,
@@ -403,7 +403,7 @@ def list_presets() -> list[str]:
     return sorted(p.stem for p in SPECIES_DIR.glob("*.toml"))
 
 
-def _read_toml(path: Path, label: str = "species") -> dict:
+def read_toml(path: Path, label: str = "species") -> dict:
     """The table of a TOML input file (a species preset, or the one `label` names), read as
     _read_text reads it; anything that is not TOML is a ParameterError naming the file."""
     text = _read_text(path, label)
@@ -449,7 +449,7 @@ class _LongInteger(str):
         return f"<an integer of {len(self.lstrip('-'))} digits>"
 
 
-def _read_json(path: Path, label: str, expected: str = "a JSON file"):
+def read_json(path: Path, label: str, expected: str = "a JSON file"):
     """What a JSON input file holds (a replay, a maneuver plan; `label` names it in the
     errors), read as _read_text reads it. Not JSON, nested past Python's recursion limit: a
     ParameterError naming the file. An integer of more digits than Python converts is a
@@ -464,10 +464,10 @@ def _read_json(path: Path, label: str, expected: str = "a JSON file"):
     try:
         return json.loads(text, parse_int=integer)
     except json.JSONDecodeError as e:
-        raise ParameterError(f"{label}: {_shown(str(path), 300)} cannot be read as JSON ({e}); "
+        raise ParameterError(f"{label}: {shown(str(path), 300)} cannot be read as JSON ({e}); "
                              f"expected {expected}", field=label) from None
     except RecursionError:
-        raise ParameterError(f"{label}: {_shown(str(path), 300)} is nested too deeply to be "
+        raise ParameterError(f"{label}: {shown(str(path), 300)} is nested too deeply to be "
                              f"read; expected {expected}", field=label) from None
 
 
@@ -480,7 +480,7 @@ def _read_text(path: Path, label: str = "species", expected: str = "a TOML file"
     name = str(path)
 
     def refuse(what: str):
-        return ParameterError(f"{label}: {_shown(name, 300)} {what}; expected {expected}",
+        return ParameterError(f"{label}: {shown(name, 300)} {what}; expected {expected}",
                               field=label)
 
     if "\0" in name:  # the OS cannot even be asked about such a name
@@ -488,7 +488,7 @@ def _read_text(path: Path, label: str = "species", expected: str = "a TOML file"
     try:
         st = os.stat(path)  # follows symlinks; a loop is ELOOP
     except FileNotFoundError:
-        raise ParameterError(f"{label}: file {_shown(name, 300)} not found", field=label) \
+        raise ParameterError(f"{label}: file {shown(name, 300)} not found", field=label) \
             from None
     except OSError as e:
         raise refuse(f"cannot be read ({e.strerror or e})") from None
@@ -534,7 +534,7 @@ def _read_text(path: Path, label: str = "species", expected: str = "a TOML file"
 
 def _bare(name) -> str:
     """A section or key name as a message shows it: a string without its quotes, cut."""
-    text = _shown(name)
+    text = shown(name)
     return text[1:-1] if isinstance(name, str) and text.endswith("'") else text
 
 
@@ -568,7 +568,7 @@ def _expected(f: Field) -> str:
 
 def _convert(f: Field, value, where: str):
     dotted = f"{f.section}.{f.key}"
-    name = f"{where}: {dotted} = {_shown(_plain(value))}"
+    name = f"{where}: {dotted} = {shown(_plain(value))}"
 
     def refuse(what: str):
         return ParameterError(f"{name} {what}; {_expected(f)}", field=dotted)

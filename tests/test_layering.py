@@ -359,6 +359,14 @@ def test_ocp_does_not_import_analysis():
     assert not found, _report("ocp (the solvers) must not import analysis", found)
 
 
+def test_sensors_do_not_import_the_flight_model():
+    """vifs_sym.model builds on the sensors (vifs_sym.sensors.base); a sensor module, the harness
+    that drives a sensor without the flight model among them, must not build on the model."""
+    _, imports = scan()
+    found = upward_imports(imports, "vifs_sym.sensors", ("vifs_sym.model",))
+    assert not found, _report("vifs_sym.sensors must not import vifs_sym.model", found)
+
+
 def test_no_import_cycles():
     modules, imports = scan()
     found = import_cycles(modules, imports)

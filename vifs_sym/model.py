@@ -40,19 +40,12 @@ from .kinematics import (
     nominal_parameters,
 )
 from .layout import Layout
+from .param_vector import PARAMS, nominal_params
 from .params import Insect, ParameterError
 from .sensors.base import Sensor, SensorContext
 
 WINGS = (("l", 1), ("r", -1))  # suffix, side (+1 left)
 WING_SIDES = ("left", "right")  # the blocks of the kinematics layout, in WINGS order
-
-PARAMS = [
-    ("body", ["mass", "Ixx", "Iyy", "Izz", "damping", "rotational_damping",
-              "hinge_x", "hinge_y", "hinge_z", "stroke_plane_angle"]),
-    ("wing", ["length", "area", "chord_max", "r2", "c_hat", "x0", "root_offset"]),
-    ("environment", ["air_density", "gravity", "wind_x", "wind_y", "wind_z"]),
-    ("kinematics", ["frequency"]),
-]
 
 OUTPUTS = [
     ("wrench", ["force_x", "force_y", "force_z", "torque_x", "torque_y", "torque_z"]),
@@ -69,17 +62,6 @@ OUTPUTS = [
 ]
 
 DRIVES = ("prescribed", "actuator")
-
-
-def nominal_params(ins: Insect) -> np.ndarray:
-    b, w, e, k = ins.body, ins.wing, ins.environment, ins.kinematics
-    return np.array([
-        b.mass, *b.inertia, b.damping, b.rotational_damping, *b.hinge_offset,
-        b.stroke_plane_angle,
-        w.length, w.area, w.chord_max, w.r2, w.c_hat, w.x0, w.root_offset,
-        e.air_density, e.gravity, *e.wind,
-        k.frequency,
-    ])
 
 
 def model_params(ins: Insect, environment: Environment) -> np.ndarray:

@@ -15,7 +15,7 @@ import numpy as np
 from ..environment import Environment
 from ..frames import euler_to_rotation
 from ..integrators import explicit_rk_step
-from ..model import PARAMS, nominal_params
+from ..param_vector import PARAMS, nominal_params
 from ..params import Insect
 from .base import Sensor, SensorContext
 

@@ -39,6 +39,7 @@ from vifs_sym.controls import (
 from vifs_sym.forward import advance_ratio, forward_flight
 from vifs_sym.integrators import one_beat_map
 from vifs_sym.kinematics import kinematics_layout
+from vifs_sym.protocol import Model
 
 BALANCE = ("vx", "vy", "vz", "wx", "wy", "wz")
 
@@ -245,7 +246,7 @@ class PeriodicOrbit:
                 "drive": self.drive, "solver": self.solver}
 
 
-def _orbit_scale(model, insect) -> np.ndarray:
+def _orbit_scale(model: Model, insect) -> np.ndarray:
     """Sizes that make the one-wingbeat gaps of every state comparable: m, rad, m/s, rad/s
     over one wingbeat for the body; rad and rad per radian of phase for the wings."""
     L, g = insect.wing.length, insect.environment.gravity

@@ -3,6 +3,7 @@
 from .layout import Layout
 from .model import FlightModel
 from .params import Insect, ParameterError, list_presets
+from .protocol import Model
 
-__all__ = ["FlightModel", "Insect", "Layout", "ParameterError", "list_presets"]
+__all__ = ["FlightModel", "Insect", "Layout", "Model", "ParameterError", "list_presets"]
 __version__ = "0.1.0"

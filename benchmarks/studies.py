@@ -33,8 +33,6 @@ import sys
 import tempfile
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
 
 def _rows(rows):
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]

@@ -1,12 +1,15 @@
-"""The `vifs` command line: look at presets, hover force budgets and open-loop simulations.
+"""The `vifs` command line: presets, force budgets, trims, simulations, control, studies.
 
     vifs species [NAME]          list the presets, or show one preset's parameters
     vifs forces                  wingbeat-mean and peak forces, torques and powers at hover
+    vifs fit-kinematics FILE     the kinematics family fitted to a measured wingbeat
     vifs simulate [--out DIR]    open-loop free flight from rest, with plots and data
     vifs trim                    hover trim of the averaged model and the full periodic orbit
+    vifs power-curve [--out DIR] forward-flight trim and power over airspeed
     vifs stability [--out DIR]   modes of hover, A and B, Floquet multipliers, Bode plots
     vifs terrain [--out DIR]     terrain following by optic flow (reference Fig. 17)
-    vifs fly [--out DIR]         closed-loop hover recovery under MPC or LQR (the main job)
+    vifs fly [--out DIR]         closed-loop flight under linear MPC, LQR or nonlinear MPC:
+                                 hover recovery or a planned maneuver (the main job)
     vifs wingbeat [--objective]  optimal hovering wingbeat by direct collocation
     vifs maneuver --kind KIND    minimum-time yaw turn, hop, climb or saccade, hover to hover
     vifs sweep --vary K=A:B:N    a parameter study (forces, trim, stability, wingbeat) on Dask
@@ -2066,13 +2069,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_maneuver)
 
     p = sub.add_parser(
-        "fly", parents=[common], help="closed-loop flight: hover recovery under LQR or MPC",
+        "fly", parents=[common],
+        help="closed-loop flight: hover recovery or a planned maneuver under LQR, linear MPC "
+             "or nonlinear MPC",
         description="The main job: the full flapping model with its actuators (flown through "
                     "the wing-trajectory generator) and sensors, from a disturbed start, "
-                    "controlled once per wingbeat by an LQR or a linear MPC designed on the "
-                    "exact one-wingbeat map (or the averaged model), fed by a Kalman filter on "
-                    "the onboard sensors (ocelli, halteres, compass, optic flow), plus motion "
-                    "capture, or by the true state. Prints the recovery time, final and peak "
+                    "controlled once per wingbeat by an LQR, a linear MPC or a nonlinear MPC "
+                    "designed on the exact one-wingbeat map (or the averaged model), fed by a "
+                    "Kalman filter on the onboard sensors (ocelli, halteres, compass, optic "
+                    "flow), plus motion capture, or by the true state. Prints the recovery "
+                    "time, final and peak "
                     "errors, peak torque against the limit, saturated time, power, estimation "
                     "errors and the speed. Designing the loop takes about 8 s (linearising the "
                     "wingbeat map through the sensors; kept in the cache, so a later run loads "

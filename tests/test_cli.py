@@ -378,6 +378,36 @@ def test_no_subcommand_is_one_line_listing_the_commands_and_exits_2(capsys):
     assert "simulate" in err and "forces" in err and "montecarlo" in err and "vifs --help" in err
 
 
+def _commands() -> list[str]:
+    """The subcommands build_parser defines."""
+    import argparse
+
+    from analysis.cli import build_parser
+
+    sub = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    assert len(sub) == 1
+    return list(sub[0].choices)
+
+
+def test_every_command_is_in_the_module_docstring_and_the_readme():
+    """A new command is listed where a reader looks for the commands: the CLI's module
+    docstring (one line `    vifs COMMAND ...` each) and the README (`vifs COMMAND` at the
+    start of a line of its command list)."""
+    import re
+
+    import analysis.cli
+
+    commands = _commands()
+    assert {"species", "fly", "montecarlo"} <= set(commands)
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for where, text, pattern in (
+            ("analysis/cli.py's docstring", analysis.cli.__doc__, r"^    vifs {}( |$)"),
+            ("README.md", readme, r"^vifs {}( |$)")):
+        missing = [c for c in commands
+                   if not re.search(pattern.format(re.escape(c)), text, re.MULTILINE)]
+        assert not missing, f"{where} does not list: {', '.join(missing)}"
+
+
 @pytest.mark.parametrize("argv", [(), ("species",), ("forces",), ("simulate",)])
 def test_help(capsys, argv):
     """--help exits 0 and describes the common options and the command."""

@@ -552,6 +552,7 @@ def test_terrain_keeps_clear_and_writes_files(capsys, tmp_path):
     assert (tmp_path / "terrain.png").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_terrain_flown_by_the_flapping_model_clears_the_whole_profile(capsys, tmp_path):
     """The reference's Fig. 17 course on the full flapping model under the LQR: it reaches the
     end of the course over the 4 cm bump, never nearer the ground than 5 cm (measured 7.9 cm),
@@ -596,6 +597,7 @@ def test_wingbeat_of_an_overweight_vehicle_exits_4(capsys):
     assert code == 4 and out == "" and len(said) == 1
 
 
+@pytest.mark.slow
 def test_maneuver_json_reaches_the_target_and_saves(capsys, tmp_path):
     """A 10 mm hop in 20 wingbeats through the CLI: the averaged optimum ends at the target,
     inside the torque limit by the 256-phase check, and the playback on the full model is

@@ -180,6 +180,7 @@ def test_bad_study_options_get_one_line(argv, message, capsys, tmp_path):
     assert len(err) == 1 and message in err[0], err
 
 
+@pytest.mark.slow
 def test_montecarlo_rows_and_a_replay_fly_the_same_run(tmp_path, capsys):
     """Two runs of each controller on the same draws; the worst run's replay file, flown by
     vifs fly --replay, gives the table's peak torque and recovery time to the last bit."""
@@ -215,6 +216,7 @@ def test_montecarlo_draws_are_the_study_seeds():
     assert len({t["seed"] for t in a.tasks}) == 5
 
 
+@pytest.mark.slow
 def test_a_rerun_loop_flies_as_a_loop_built_for_the_run(blowfly):
     """The Monte Carlo's workers build a loop once per structure and rerun it with each run's
     numbers (start, seed, gust, mass and inertia): every run's trajectory and torques are

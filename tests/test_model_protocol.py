@@ -1,4 +1,5 @@
-"""The four model classes satisfy the declared Model protocol (vifs_sym/protocol.py).
+"""The four model classes satisfy the declared Model protocol (vifs_sym/protocol.py), and all but
+the fitted one ModelWithOutputs, what the integrators take.
 
 isinstance against a runtime_checkable Protocol only asks that the names exist; here each
 member is also checked for its kind and type (a property where the protocol has a property,
@@ -19,7 +20,7 @@ from vifs_sym.averaging import AveragedModel
 from vifs_sym.controls import ControlMap
 from vifs_sym.fitted import FitBox, FittedAveragedModel
 from vifs_sym.generator import CommandedModel
-from vifs_sym.protocol import Model
+from vifs_sym.protocol import Model, ModelWithOutputs
 
 
 @pytest.fixture(scope="module")
@@ -78,3 +79,20 @@ def test_something_without_dynamics_is_not_a_model(models):
             self.nx, self.nu = m.nx, m.nu
 
     assert not isinstance(Partial(models["FlightModel prescribed"]), Model)
+
+
+@pytest.mark.parametrize("name", ["FlightModel prescribed", "FlightModel actuator",
+                                  "AveragedModel", "AveragedModel located", "CommandedModel"])
+def test_the_models_with_outputs_satisfy_what_the_integrators_take(models, name):
+    m = models[name]
+    assert isinstance(m, ModelWithOutputs)
+    assert isinstance(m.output, vs.Layout) and isinstance(m.y_function, type(m.dynamics))
+    f = m.y_function
+    assert f.name_in()[:4] == ["x", "u", "p", "t"] and f.name_out() == ["y"]
+    assert [f.size_in(i) for i in range(4)] == [(m.nx, 1), (m.nu, 1), (m.param.size, 1), (1, 1)]
+    assert f.size_out(0) == (m.output.size, 1)
+
+
+def test_the_fitted_model_has_no_outputs(models):
+    """It is a Model, not one with outputs: nothing simulates it through the integrators."""
+    assert not isinstance(models["FittedAveragedModel"], ModelWithOutputs)

@@ -28,7 +28,7 @@ import numpy as np
 
 from .cache import cache_dir, compile_function, compiler  # noqa: F401 (their home until now)
 from .layout import Layout
-from .protocol import Model
+from .protocol import ModelWithOutputs
 
 TABLEAUS = {
     "euler": ([[]], [1.0], [0.0]),
@@ -143,8 +143,8 @@ def explicit_rk_step(dynamics: ca.Function, method: str = "rk4", cse: bool = Tru
                        ["x", "u", "p", "t", "h"], ["x_next"])
 
 
-def one_beat_map(model: Model, steps_per_beat: int, method: str = "rk4", outputs: bool = False,
-                 unrolled: bool = True) -> ca.Function:
+def one_beat_map(model: ModelWithOutputs, steps_per_beat: int, method: str = "rk4",
+                 outputs: bool = False, unrolled: bool = True) -> ca.Function:
     """(x0, u, p) -> x(T): the flow of the model over one wingbeat from phase 0, with the
     integrator the Simulator uses (steps_per_beat fixed steps of `method`, u held).
 
@@ -250,7 +250,7 @@ class Simulator:
     # the blowfly's (benchmarks/simulate.py).
     CHECK_BEATS = 10
 
-    def __init__(self, model: Model, steps_per_beat: int = 40, method: str = "rk4",
+    def __init__(self, model: ModelWithOutputs, steps_per_beat: int = 40, method: str = "rk4",
                  compiled: bool = True, outputs: bool = True, cse: bool = True):
         if steps_per_beat < 1:
             raise ValueError(f"steps_per_beat = {steps_per_beat}; expected >= 1")
@@ -354,7 +354,8 @@ class Simulator:
     # whole runs
 
     @staticmethod
-    def run_bytes(model: Model, n_beats: int, steps_per_beat: int, outputs: bool = True) -> int:
+    def run_bytes(model: ModelWithOutputs, n_beats: int, steps_per_beat: int,
+                  outputs: bool = True) -> int:
         """The bytes of the arrays that run(n_beats) fills: times, states at every step
         boundary and (outputs=True) the outputs at every step."""
         n = int(n_beats) * int(steps_per_beat)
@@ -431,7 +432,8 @@ class Simulator:
                          steps_per_beat=self.steps_per_beat, frequency=frequency)
 
 
-def require_run_fits(model: Model, n_beats: int, steps_per_beat: int, outputs: bool = True) -> None:
+def require_run_fits(model: ModelWithOutputs, n_beats: int, steps_per_beat: int,
+                     outputs: bool = True) -> None:
     """RunTooLarge where Simulator.run's arrays for n_beats wingbeats would take more than
     MEMORY_SHARE of the memory available, saying what they need and how many wingbeats fit."""
     need = Simulator.run_bytes(model, n_beats, steps_per_beat, outputs)

@@ -3,12 +3,13 @@
 FlightModel (model.py), AveragedModel (averaging.py), FittedAveragedModel (fitted.py) and
 CommandedModel (generator.py) are different physics behind one small surface: named layouts of
 their state, input and parameter vectors, the nominal vectors, and the right-hand side
-xdot = dynamics(x, u, p, t) as a CasADi Function. The integrators (vifs_sym.integrators) and
-the hover orbit (ocp.trim) need nothing more, so they take any of the four.
+xdot = dynamics(x, u, p, t) as a CasADi Function. The scaling of the hover orbit (ocp.trim)
+needs nothing more, so it takes any of the four.
 
-More than this is particular to a model and is asked of it by name where needed: outputs
-(`output`, `y_function`; not the fitted model), the full `function` with every named output,
-the controls of a wingbeat-rate model, the sensors.
+ModelWithOutputs adds the named outputs y = y_function(x, u, p, t), which the integrators
+(vifs_sym.integrators) sample along a run: all but the fitted model have them. More than this
+is particular to a model and is asked of it by name where needed: the full `function` with
+every named output, the controls of a wingbeat-rate model, the sensors.
 """
 
 from __future__ import annotations
@@ -57,3 +58,19 @@ class Model(Protocol):
     def nu(self) -> int:
         """The number of inputs, input.size."""
         ...
+
+
+@runtime_checkable
+class ModelWithOutputs(Model, Protocol):
+    """A Model with named outputs: what the integrators take.
+
+    Attributes
+    ----------
+    output : Layout
+        The names (and blocks) of the entries of y.
+    y_function : casadi.Function
+        (x, u, p, t) -> y, inputs named as those of dynamics, output "y".
+    """
+
+    output: Layout
+    y_function: ca.Function

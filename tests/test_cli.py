@@ -582,6 +582,7 @@ def test_unknown_sensor_is_bad_input(capsys):
     assert code == 2 and out == "" and "sonar" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_wingbeat_json_verifies_and_saves(capsys, tmp_path):
     """The optimal wingbeat through the CLI: hover verified by simulation, and no more power
     than the best kinematics-family wingbeat."""

@@ -29,7 +29,6 @@ def plan(blowfly, design):
                             design)
 
 
-@pytest.mark.slow
 def test_exact_plan_flown_open_loop_reaches_the_planned_end_inside_the_torque_limit(design,
                                                                                   plan):
     """The plan's commands, flown wingbeat after wingbeat from the orbit on the plant's own
@@ -82,7 +81,6 @@ def test_plan_model_refused_in_one_line(capsys):
     assert len(err) == 1 and "--plan-model" in err[0] and "bogus" in err[0], err
 
 
-@pytest.mark.slow
 def test_lqr_flies_the_exact_plan_and_the_report_says_what_it_tracked(blowfly, design, plan):
     """With the true state the exact plan's feedforward is the flight: the LQR adds nothing."""
     from analysis.closed_loop import ClosedLoop, Scenario

@@ -148,7 +148,6 @@ def test_plan_reference_carries_the_planned_motion_and_names_what_the_axes_lose(
             assert plan.lost["max_rad"]["amplitude_left"] > 0.1
 
 
-@pytest.mark.slow
 def test_nmpc_tracks_a_planned_climb_inside_the_torque_limit(blowfly, design):
     # the averaged plan projected onto the axes (the exact plan: tests/test_exact_plan.py)
     sc = Scenario(controller="nmpc", feedback="truth", duration=0.1, start={},

@@ -378,6 +378,36 @@ def test_no_subcommand_is_one_line_listing_the_commands_and_exits_2(capsys):
     assert "simulate" in err and "forces" in err and "montecarlo" in err and "vifs --help" in err
 
 
+def _commands() -> list[str]:
+    """The subcommands build_parser defines."""
+    import argparse
+
+    from analysis.cli import build_parser
+
+    sub = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    assert len(sub) == 1
+    return list(sub[0].choices)
+
+
+def test_every_command_is_in_the_module_docstring_and_the_readme():
+    """A new command is listed where a reader looks for the commands: the CLI's module
+    docstring (one line `    vifs COMMAND ...` each) and the README (`vifs COMMAND` at the
+    start of a line of its command list)."""
+    import re
+
+    import analysis.cli
+
+    commands = _commands()
+    assert {"species", "fly", "montecarlo"} <= set(commands)
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for where, text, pattern in (
+            ("analysis/cli.py's docstring", analysis.cli.__doc__, r"^    vifs {}( |$)"),
+            ("README.md", readme, r"^vifs {}( |$)")):
+        missing = [c for c in commands
+                   if not re.search(pattern.format(re.escape(c)), text, re.MULTILINE)]
+        assert not missing, f"{where} does not list: {', '.join(missing)}"
+
+
 @pytest.mark.parametrize("argv", [(), ("species",), ("forces",), ("simulate",)])
 def test_help(capsys, argv):
     """--help exits 0 and describes the common options and the command."""
@@ -522,6 +552,7 @@ def test_terrain_keeps_clear_and_writes_files(capsys, tmp_path):
     assert (tmp_path / "terrain.png").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_terrain_flown_by_the_flapping_model_clears_the_whole_profile(capsys, tmp_path):
     """The reference's Fig. 17 course on the full flapping model under the LQR: it reaches the
     end of the course over the 4 cm bump, never nearer the ground than 5 cm (measured 7.9 cm),
@@ -551,6 +582,7 @@ def test_unknown_sensor_is_bad_input(capsys):
     assert code == 2 and out == "" and "sonar" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_wingbeat_json_verifies_and_saves(capsys, tmp_path):
     """The optimal wingbeat through the CLI: hover verified by simulation, and no more power
     than the best kinematics-family wingbeat."""
@@ -566,6 +598,7 @@ def test_wingbeat_of_an_overweight_vehicle_exits_4(capsys):
     assert code == 4 and out == "" and len(said) == 1
 
 
+@pytest.mark.slow
 def test_maneuver_json_reaches_the_target_and_saves(capsys, tmp_path):
     """A 10 mm hop in 20 wingbeats through the CLI: the averaged optimum ends at the target,
     inside the torque limit by the 256-phase check, and the playback on the full model is

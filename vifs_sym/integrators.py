@@ -28,6 +28,7 @@ import numpy as np
 
 from .cache import cache_dir, compile_function, compiler  # noqa: F401 (their home until now)
 from .layout import Layout
+from .protocol import ModelWithOutputs
 
 TABLEAUS = {
     "euler": ([[]], [1.0], [0.0]),
@@ -142,8 +143,8 @@ def explicit_rk_step(dynamics: ca.Function, method: str = "rk4", cse: bool = Tru
                        ["x", "u", "p", "t", "h"], ["x_next"])
 
 
-def one_beat_map(model, steps_per_beat: int, method: str = "rk4", outputs: bool = False,
-                 unrolled: bool = True) -> ca.Function:
+def one_beat_map(model: ModelWithOutputs, steps_per_beat: int, method: str = "rk4",
+                 outputs: bool = False, unrolled: bool = True) -> ca.Function:
     """(x0, u, p) -> x(T): the flow of the model over one wingbeat from phase 0, with the
     integrator the Simulator uses (steps_per_beat fixed steps of `method`, u held).
 
@@ -249,7 +250,7 @@ class Simulator:
     # the blowfly's (benchmarks/simulate.py).
     CHECK_BEATS = 10
 
-    def __init__(self, model, steps_per_beat: int = 40, method: str = "rk4",
+    def __init__(self, model: ModelWithOutputs, steps_per_beat: int = 40, method: str = "rk4",
                  compiled: bool = True, outputs: bool = True, cse: bool = True):
         if steps_per_beat < 1:
             raise ValueError(f"steps_per_beat = {steps_per_beat}; expected >= 1")
@@ -301,7 +302,7 @@ class Simulator:
         self._beat_u = np.zeros((S, m.nu))
         self._beat_p = np.zeros(m.param.size)
         self._beat_t0, self._beat_h, self._beat_end = np.zeros(1), np.zeros(1), np.zeros(m.nx)
-        self._beat_buffer, self._beat_eval = _bind_buffer(  # both: evaluate needs the buffer
+        self._beat_buffer, self._beat_eval = bind_buffer(  # both: evaluate needs the buffer
             self.beat, [self._beat_x[0], self._beat_u, self._beat_p, self._beat_t0, self._beat_h],
             [self._beat_end, self._beat_x[1:], self._beat_y])
         self.beat_states = _read_only(self._beat_x)
@@ -353,7 +354,8 @@ class Simulator:
     # whole runs
 
     @staticmethod
-    def run_bytes(model, n_beats: int, steps_per_beat: int, outputs: bool = True) -> int:
+    def run_bytes(model: ModelWithOutputs, n_beats: int, steps_per_beat: int,
+                  outputs: bool = True) -> int:
         """The bytes of the arrays that run(n_beats) fills: times, states at every step
         boundary and (outputs=True) the outputs at every step."""
         n = int(n_beats) * int(steps_per_beat)
@@ -402,7 +404,7 @@ class Simulator:
         ny = Y.shape[1]
         # Wingbeat k reads its start state from row k S of X and writes rows k S + 1 .. (k+1) S:
         # the rows of a C-order array are the columns of CasADi's column-major matrices.
-        buf, evaluate = _bind_buffer(self.beat, [X[0], U[:S], p, T0[:1], np.array([h])],
+        buf, evaluate = bind_buffer(self.beat, [X[0], U[:S], p, T0[:1], np.array([h])],
                                      [np.empty(nx), X[1:S + 1], Y[:S]])
         xs, ys, us, ts = (memoryview(a.reshape(-1)) for a in (X, Y, U, T0))
         t = t0 + h * np.arange(N + 1)
@@ -430,7 +432,8 @@ class Simulator:
                          steps_per_beat=self.steps_per_beat, frequency=frequency)
 
 
-def require_run_fits(model, n_beats: int, steps_per_beat: int, outputs: bool = True) -> None:
+def require_run_fits(model: ModelWithOutputs, n_beats: int, steps_per_beat: int,
+                     outputs: bool = True) -> None:
     """RunTooLarge where Simulator.run's arrays for n_beats wingbeats would take more than
     MEMORY_SHARE of the memory available, saying what they need and how many wingbeats fit."""
     need = Simulator.run_bytes(model, n_beats, steps_per_beat, outputs)
@@ -454,7 +457,7 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return view
 
 
-def _bind_buffer(fn: ca.Function, args: list[np.ndarray], results: list[np.ndarray]):
+def bind_buffer(fn: ca.Function, args: list[np.ndarray], results: list[np.ndarray]):
     """(FunctionBuffer, evaluate) of fn bound to NumPy memory, without conversion to DM.
 
     Each argument and result is given as its transpose in C order (rows = columns of the CasADi

@@ -528,8 +528,9 @@ def main(argv=None) -> int:
         ap.error("--seconds must be > 0; --chunk, --rounds and --steps-per-beat >= 1")
     log(f"closed-loop benchmark: {args.species}, {args.seconds:g} s of flight, feedback "
         f"{', '.join(args.feedback)}: the open-loop plant, the LQR (Python and compiled loops) "
-        f"and the MPC, {args.rounds} interleaved rounds. Expect ~40 s on a quiet machine, 2-3 "
-        "minutes on a busy one (designing the onboard loop is most of it).")
+        f"and the MPC, {args.rounds} interleaved rounds. Expect about 2 minutes (121 s at "
+        "load 1.1: the NMPC's three prediction models are most of it, and the first run "
+        "compiles one of them, about 20 s).")
     result = run(args)
     print(json.dumps(result, indent=2) if args.json else report(result))
     return 0

@@ -1068,7 +1068,6 @@ def cmd_fly(args) -> int:
                       noise_scale=args.noise, maneuver=maneuver,
                       nmpc_prediction=args.prediction_model)
     out = _out_dir(args.out)
-    maneuver = sc.maneuver
     _check_flight_size(ins, sc.duration, Scenario.steps_per_beat)
     try:
         sc.check()
@@ -1093,16 +1092,12 @@ def cmd_fly(args) -> int:
         return _no_solution(e.error)
     except TrimError as e:  # no hover to design the loop about (e.g. in a strong headwind)
         return _no_solution(e)
-    if sc.controller == "lqr" and maneuver is None:
-        # the LQR and its filter compile into the loop, end to end (a tracking LQR's reference
-        # changes every wingbeat: it runs from Python)
-        from .compiled_loop import CompiledLoop
+    from .controllers import flight_runner
 
-        with closing(_progress(args, "flying")) as bar:
-            r = CompiledLoop(loop).fly(progress=bar)
-    else:  # the QP is solved from Python between the compiled wingbeats
-        with closing(_progress(args, "flying")) as bar:
-            r = loop.fly(progress=bar)
+    # the LQR and its filter compile into the loop, end to end; the QPs are solved from
+    # Python between the compiled wingbeats (analysis.controllers)
+    with closing(_progress(args, "flying")) as bar:
+        r = flight_runner(loop).fly(progress=bar)
     record = {**r.to_dict(), "source": ins.source, "set": _settings(args.set),
               "design_memo": memo_status("design")}  # loaded, written or not kept: why
     text = format_flight(r)
@@ -2065,6 +2060,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", default=None, help="write the plot and JSON here")
     p.set_defaults(func=cmd_maneuver)
 
+    from .controllers import CONTROLLERS  # light: the controllers' modules load when built
+
     p = sub.add_parser(
         "fly", parents=[common], help="closed-loop flight: hover recovery under LQR or MPC",
         description="The main job: the full flapping model with its actuators (flown through "
@@ -2082,10 +2079,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "flight.npz and "
                     "flight.json. Exit code 3 if the simulation diverges (the "
                     "data up to then is still written).")
-    p.add_argument("--controller", choices=["lqr", "mpc", "nmpc"], default="mpc",
-                   help="linear MPC with the torque and input limits as constraints (default), "
-                        "LQR, or nonlinear MPC (a real-time iteration on the exact "
-                        "one-wingbeat map, ocp.nmpc)")
+    p.add_argument("--controller", choices=list(CONTROLLERS), default="mpc",
+                   help="; ".join(f"{n}: {c.help}" for n, c in CONTROLLERS.items())
+                        + " (default: mpc)")
     p.add_argument("--maneuver", default=None, choices=["climb", "yaw", "hop", "saccade"],
                    help="track a planned maneuver (ocp.maneuver, planned first; with "
                         "--controller lqr or nmpc): the report gives the tracking error "

@@ -12,9 +12,10 @@ Between wingbeats, from Python:
    (feedback "truth" skips 1-2 and uses the simulated state itself); by default its prediction
    is the nominal vehicle's own wingbeat from the prior (`predict`: the readings and the next
    state), its gain the Riccati recursion from a prior of the start;
-3. the controller (ocp.lqr.LQR or ocp.mpc.LinearMPC) gives the next wingbeat's control axes
-   (with integral action on the position where motion capture feeds it back), the generator
-   turns them into the torque waveform, the thorax saturates it at the limit.
+3. the controller (built by name from analysis.controllers: the LQR, the linear or the
+   nonlinear MPC; or an object of your own, ocp.control_interface) gives the next wingbeat's
+   control axes (with integral action on the position where motion capture feeds it back),
+   the generator turns them into the torque waveform, the thorax saturates it at the limit.
 
 The controller and the filter are designed on the nominal vehicle (ocp.design.design_model);
 the simulated vehicle may differ (`mismatch`: mass, inertia, thorax quality factor and resonance,
@@ -42,14 +43,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import vifs_sym as vs
+from ocp.control_interface import Controller, Estimator
 from ocp.design import AXES, DesignModel, averaged_design, design_model
 from ocp.exact_plan import PLAN_MODELS
 from ocp.kalman import KalmanFilter, MotionCapture, position_before_end
-from ocp.lqr import LQR
-from ocp.mpc import LinearMPC
 from ocp.nmpc import PREDICTIONS as NMPC_PREDICTIONS
-from ocp.nmpc import NonlinearMPC
-from ocp.tracking import PROJECTIONS, Plan, Tracking, load_plan, plan_reference
+from ocp.tracking import PROJECTIONS, Plan, load_plan, plan_reference
 from vifs_sym.body import BODY
 from vifs_sym.environment import DiscreteGust, Environment
 from vifs_sym.generator import TORQUE_COMMAND, CommandedModel
@@ -57,8 +56,9 @@ from vifs_sym.integrators import SimulationError, Simulator
 from vifs_sym.model import model_params, nominal_params
 from vifs_sym.sensors import make_sensors
 
+from .controllers import CONTROLLERS
+
 FEEDBACKS = ("onboard", "mocap", "truth")
-CONTROLLERS = ("lqr", "mpc", "nmpc")
 # the maneuvers a flight can track (ocp.maneuver.Maneuver.standard's kinds; "saccade" where the
 # planner has it)
 MANEUVERS = ("climb", "yaw", "hop", "saccade")
@@ -90,12 +90,6 @@ MISMATCH_KEYS = {"mass": ["body.mass_mg"], "inertia": ["body.inertia_mg_mm2"],
 ATTITUDE_TOL = math.radians(2.0)
 VELOCITY_TOL = 0.02
 POSITION_TOL = 2e-3
-# default input weights (ocp.lqr.bryson_weights): the LQR's keeps 5 + 5 deg inside the torque
-# limit with every feedback (30 did with the truth, but the filter's first corrections of a
-# start it has not seen are large and noisy: 10.3 of 10 uN m onboard at 30, 10.2 with motion
-# capture at 50; 100 costs 7-13 ms of recovery); the MPC, which has the limit as a
-# constraint, can be faster
-INPUT_WEIGHT = {"lqr": 100.0, "mpc": 3.0, "nmpc": 3.0}
 
 
 @dataclass
@@ -181,7 +175,7 @@ def planned_maneuver(insect: vs.Insect, spec: ManeuverSpec, design: DesignModel)
 
 @dataclass
 class Scenario:
-    controller: str = "lqr"
+    controller: str = "lqr"  # a name in analysis.controllers.CONTROLLERS
     design: str = "wingbeat"
     feedback: str = "onboard"
     duration: float = 1.0  # s
@@ -193,7 +187,7 @@ class Scenario:
     height: float = 0.1  # m above the ground (the optic flow sees it)
     mocap: MotionCapture = field(default_factory=MotionCapture)
     noise_scale: float = 1.0
-    input_weight: float | None = None
+    input_weight: float | None = None  # None: the controller's default (CONTROLLERS)
     horizon: int = 10  # MPC, wingbeats
     steps_per_beat: int = 40
     compiled: bool = True
@@ -208,7 +202,8 @@ class Scenario:
 
     def check(self) -> None:
         if self.controller not in CONTROLLERS:
-            raise ValueError(f"controller = {self.controller!r}; expected one of {CONTROLLERS}")
+            raise ValueError(f"controller = {self.controller!r}; expected one of "
+                             f"{tuple(CONTROLLERS)}")
         if self.prediction not in PREDICTIONS:
             raise ValueError(f"prediction = {self.prediction!r}; expected one of {PREDICTIONS}")
         if self.nmpc_prediction not in NMPC_PREDICTIONS:
@@ -218,9 +213,12 @@ class Scenario:
             raise ValueError(f"nmpc_horizon = {self.nmpc_horizon}; expected >= 1 wingbeat")
         if self.maneuver is not None:
             self.maneuver.check()
-            if self.controller == "mpc":
-                raise ValueError("maneuver: the linear MPC regulates to a hover; track a "
-                                 "maneuver with controller 'lqr' or 'nmpc'")
+            why_not = CONTROLLERS[self.controller].no_maneuver
+            if why_not is not None:
+                trackers = " or ".join(f"'{n}'" for n, c in CONTROLLERS.items()
+                                       if c.no_maneuver is None)
+                raise ValueError(f"maneuver: {why_not}; track a maneuver with controller "
+                                 f"{trackers}")
         if self.controller == "nmpc" and self.design != "wingbeat":
             raise ValueError(f"design = {self.design!r} with controller 'nmpc': the NMPC's "
                              "model is its nmpc_prediction ('wingbeat' or 'averaged'); its "
@@ -345,61 +343,58 @@ def vehicle_with_mismatch(insect: vs.Insect, mismatch: dict) -> vs.Insect:
     return out
 
 
+def loop_sensors(scenario: Scenario) -> tuple:
+    """The vehicle's sensors in this scenario's loop: none where the true state is fed back."""
+    return () if scenario.feedback == "truth" else make_sensors(ONBOARD_SENSORS)
+
+
+def loop_design(insect: vs.Insect, scenario: Scenario,
+                design: DesignModel | None = None) -> DesignModel:
+    """The design model the scenario's controller is designed on (ocp.design: the exact
+    one-wingbeat map through the loop's sensors, or the averaged model derived from it), the
+    given `design` where it is of the scenario's kind or the exact map under it. To build a
+    controller of your own before the loop: ClosedLoop(insect, scenario, design=design,
+    controller=Mine(design))."""
+    exact = design.exact if design is not None and design.kind == "averaged" else design
+    if exact is None:
+        exact = design_model(insect, loop_sensors(scenario),
+                             steps_per_beat=scenario.steps_per_beat, height=scenario.height)
+    if design is not None and design.kind == scenario.design:
+        return design
+    return exact if scenario.design == "wingbeat" else averaged_design(exact)
+
+
 class ClosedLoop:
     """A designed loop (design model, filter, controller), flown again and again."""
 
     def __init__(self, insect: vs.Insect, scenario: Scenario, design: DesignModel | None = None,
-                 plan: Plan | None = None):
+                 plan: Plan | None = None, controller: Controller | None = None,
+                 estimator: Estimator | None = None):
         """plan: the scenario's maneuver planned already (planned_maneuver on this design),
-        to fly it again without planning it again."""
+        to fly it again without planning it again. controller: an object of your own
+        (ocp.control_interface.Controller) instead of the one the scenario names, designed on
+        this loop's design (loop_design); estimator: one instead of the Kalman filter, fed
+        with the onboard readings it names (not with the truth feedback)."""
         scenario.check()
+        if estimator is not None and scenario.feedback == "truth":
+            raise ValueError("estimator: the feedback 'truth' has no readings to estimate "
+                             "from; pass an estimator with feedback 'onboard' or 'mocap'")
         self.insect, self.scenario = insect, scenario
         # the simulated vehicle first: a mismatch that makes it unrealisable fails before the
         # design's work
         true_vehicle = vehicle_with_mismatch(insect, scenario.mismatch)
-        sensors = () if scenario.feedback == "truth" else make_sensors(ONBOARD_SENSORS)
         # the estimator always uses the exact map, the controller the chosen design (the
         # averaged one is derived from the exact one: one plant, one linearisation)
-        exact = design.exact if design is not None and design.kind == "averaged" else design
-        if exact is None:
-            exact = design_model(insect, sensors, steps_per_beat=scenario.steps_per_beat,
-                                 height=scenario.height)
-        self.exact = exact
-        if design is not None and design.kind == scenario.design:
-            self.design = design
-        else:
-            self.design = exact if scenario.design == "wingbeat" else averaged_design(exact)
-        position = scenario.feedback != "onboard"
-        weight = scenario.input_weight or INPUT_WEIGHT[scenario.controller]
-        # integral action (ocp.lqr.LQR) by default with motion capture, the setup that holds a
-        # position; the truth feedback stays the design model's own closed loop (what the
-        # control study's multipliers describe) unless asked
-        integral = (scenario.feedback == "mocap" if scenario.integral is None
-                    else scenario.integral)
+        self.design = loop_design(insect, scenario, design)
+        self.exact = self.design.exact if self.design.kind == "averaged" else self.design
         self.plan = (None if scenario.maneuver is None
                      else plan if plan is not None
                      else planned_maneuver(insect, scenario.maneuver, self.design))
-        if scenario.controller == "lqr":
-            self.controller = LQR(self.design, position=position, input_weight=weight,
-                                  integral=integral)
-            if self.plan is not None:  # feedforward of the plan, feedback of its deviation
-                self.controller = Tracking(self.controller, self.plan)
-        elif scenario.controller == "nmpc":
-            # no integral action: the NMPC's model has no position sum (it tracks the plan's
-            # positions directly)
-            self.controller = NonlinearMPC(self.design, horizon=scenario.nmpc_horizon,
-                                           prediction=scenario.nmpc_prediction,
-                                           position=position, input_weight=weight,
-                                           plan=self.plan, compiled=scenario.compiled,
-                                           jacobian_nodes=(scenario.nmpc_jacobian_nodes
-                                                           if scenario.nmpc_prediction ==
-                                                           "wingbeat" else None))
-        else:
-            self.controller = LinearMPC(self.design, horizon=scenario.horizon,
-                                        position=position, input_weight=weight,
-                                        integral=integral)
-        self.filter = None
-        if scenario.feedback != "truth":
+        self.controller = (controller if controller is not None else
+                           CONTROLLERS[scenario.controller].build(self.design, scenario,
+                                                                  self.plan))
+        self.filter = estimator
+        if estimator is None and scenario.feedback != "truth":
             self.filter = KalmanFilter.build(
                 self.exact, mocap=scenario.mocap if scenario.feedback == "mocap" else None)
         env = Environment(gusts=scenario.gust)

@@ -49,7 +49,7 @@ from .closed_loop import ONBOARD_SENSORS, ClosedLoop, Scenario
 
 PRESETS = ("blowfly_mfi", "drosophila", "bumblebee", "hawkmoth", "robobee")
 STUDY_WEIGHT = 30.0  # the stability table's (truth feedback; vifs fly's LQR uses 100, whose
-# margin the onboard filter's first, large corrections need: analysis.closed_loop.INPUT_WEIGHT)
+# margin the onboard filter's first, large corrections need: analysis.controllers.CONTROLLERS)
 WEIGHT_GRID = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0)
 STABILITY_START = {"roll": math.radians(5), "pitch": math.radians(5)}
 STABILITY_DURATION = 0.5  # s

@@ -22,6 +22,7 @@ from ocp.exact_plan import sqp_outcome
 from vifs_sym.body import BODY
 
 from .closed_loop import ATTITUDE_TOL, POSITION_TOL, STATE_SI, VELOCITY_TOL, FlightResult
+from .controllers import CONTROLLERS
 from .plots import LEFT, RIGHT, _figure
 
 
@@ -138,7 +139,7 @@ def format_flight(r: FlightResult) -> str:
     lines = [
         f"{r.insect}: closed-loop "
         + (f"tracking of a planned {s['plan']['kind']}" if "plan" in s else "hover recovery")
-        + f", {sc.controller.upper()} designed on the "
+        + f", {CONTROLLERS[sc.controller].label} designed on the "
         f"{'one-wingbeat map' if sc.design == 'wingbeat' else 'averaged model'}, feedback "
         f"{sc.feedback}",
         f"full flapping model with actuators and the wing-trajectory generator, "
@@ -189,7 +190,7 @@ def format_flight(r: FlightResult) -> str:
         ctl = (f"controller    median {med * 1e6:.0f} us, 99th percentile {p99 * 1e6:.0f} us "
                "a wingbeat")
     if "mpc_iterations_median" in s:
-        qp = "HPIPM" if sc.controller == "nmpc" else "OSQP"
+        qp = CONTROLLERS[sc.controller].solver
         ctl += f" ({qp} median {s['mpc_iterations_median']:.0f} iterations)"
     lines += [ctl, f"speed         {s['real_time_factor']:.1f}x real time "
                    f"({s['wall_s']:.2f} s for {s['simulated_s']:.2f} s)"]
@@ -221,7 +222,7 @@ def flight_figure(r: FlightResult):
     for ax in (ax_a, ax_p):
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
-    fig.suptitle(f"{r.insect}: {r.scenario.controller.upper()}, feedback "
+    fig.suptitle(f"{r.insect}: {CONTROLLERS[r.scenario.controller].label}, feedback "
                  f"{r.scenario.feedback}, {len(lg.v)} wingbeats of {T * 1e3:.2f} ms")
     return fig
 
@@ -241,7 +242,8 @@ def path_figure(r: FlightResult):
     ax.legend(fontsize="small")
     ax.set_aspect("equal")  # a mm is a mm along every axis
     sc = r.scenario
-    ax.set_title(f"{r.insect}: path of the centre of mass\n{sc.controller.upper()}, feedback "
+    ax.set_title(f"{r.insect}: path of the centre of mass\n"
+                 f"{CONTROLLERS[sc.controller].label}, feedback "
                  f"{sc.feedback} (equal scales)", fontsize="medium")
     return fig
 

@@ -120,21 +120,20 @@ _BUILT: dict = {}  # (species, sets, repr of the structure) -> loop, per worker 
 
 
 def _built(species: str, sets: list, structure):
-    """A loop (and the LQR's compiled loop) of this vehicle and scenario structure
-    (Scenario.structure), built once per worker process (its design a memo of the cache:
-    made once, loaded by every later worker): the runs rerun it with their own numbers
-    (ClosedLoop.rerun)."""
+    """A loop of this vehicle and scenario structure (Scenario.structure), compiled end to
+    end where its controller is (analysis.controllers.flight_runner), built once per worker
+    process (its design a memo of the cache: made once, loaded by every later worker): the
+    runs rerun it with their own numbers (ClosedLoop.rerun)."""
     import vifs_sym as vs
 
     from .closed_loop import ClosedLoop
-    from .compiled_loop import CompiledLoop
+    from .controllers import flight_runner
 
     key = (species, json.dumps(sets), repr(structure))
     if key not in _BUILT:
         ins = vs.Insect.load(species).replace_many([tuple(s) for s in sets],
                                                    where=f"{species} with --set")
-        loop = ClosedLoop(ins, structure)
-        _BUILT[key] = CompiledLoop(loop) if structure.controller == "lqr" else loop
+        _BUILT[key] = flight_runner(ClosedLoop(ins, structure))
     return _BUILT[key]
 
 

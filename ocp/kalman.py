@@ -38,6 +38,7 @@ import scipy.linalg
 
 from vifs_sym.frames import euler_to_rotation
 
+from .control_interface import Estimator
 from .design import POSITION, DesignModel
 
 # reading -> (the state it mainly measures, the default noise as a deviation of that state),
@@ -185,7 +186,7 @@ def process_covariance(design: DesignModel, states: list[str], process: dict | N
 
 
 @dataclass
-class KalmanFilter:
+class KalmanFilter(Estimator):
     """Discrete Kalman filter over `states` of the design model. From the start's prior
     covariance P0 (START_SPREAD) its gain follows the Riccati recursion, wingbeat by wingbeat,
     to the steady-state gain L; the sequence does not depend on the data, so it is computed

@@ -1,4 +1,5 @@
-"""Controllers at the wingbeat rate behind one small interface, and the LQR.
+"""Controllers at the wingbeat rate behind one small interface (ocp.control_interface), and
+the LQR.
 
 A controller is called once per wingbeat, at the wingbeat boundary:
 
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from .control_interface import Controller  # also imported from here (mpc, nmpc, tracking)
 from .design import DesignModel
 
 # acceptable deviations (Bryson's rule), SI
@@ -54,21 +56,6 @@ def state_scales(design: DesignModel, states: list[str]) -> np.ndarray:
         elif n.startswith(("stroke_", "rotation_")):
             out[i] = 0.1
     return out
-
-
-class Controller:
-    """The interface every wingbeat-rate controller has."""
-
-    name = "controller"
-
-    def reset(self) -> None:
-        """Forget internal state (warm starts, integrators)."""
-
-    def warm_start(self, *args) -> None:
-        """Seed the next solve (controllers that solve an optimisation)."""
-
-    def step(self, estimate: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        raise NotImplementedError
 
 
 @dataclass

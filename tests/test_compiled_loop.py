@@ -25,7 +25,7 @@ import pytest
 
 from analysis.closed_loop import ClosedLoop, Scenario
 from analysis.compiled_loop import CompiledLoop
-from ocp.lqr import Controller
+from ocp.control_interface import Controller
 
 RTOL = 1e-9
 LOGGED = ("x", "estimate", "truth", "v", "z", "torque_commanded", "torque_applied", "power",

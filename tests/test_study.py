@@ -220,7 +220,7 @@ def test_a_rerun_loop_flies_as_a_loop_built_for_the_run(blowfly):
     numbers (start, seed, gust, mass and inertia): every run's trajectory and torques are
     those of a loop built for that run alone, to the last bit."""
     from analysis.closed_loop import ClosedLoop
-    from analysis.compiled_loop import CompiledLoop
+    from analysis.controllers import compiles_end_to_end, flight_runner
     from analysis.montecarlo import _built, fly_run, scenario_of
 
     study = make_montecarlo("blowfly_mfi", [], 2, ["lqr", "mpc"], duration=0.2,
@@ -230,9 +230,8 @@ def test_a_rerun_loop_flies_as_a_loop_built_for_the_run(blowfly):
         assert sc.gust is not None and set(sc.mismatch) == {"mass", "inertia"}
         reused = fly_run(task, study.setup)
         built = _built("blowfly_mfi", [], sc.structure())
-        design = (built.loop if task["controller"] == "lqr" else built).design
-        fresh = ClosedLoop(blowfly, sc, design=design)
-        r = (CompiledLoop(fresh) if task["controller"] == "lqr" else fresh).fly()
+        design = (built.loop if compiles_end_to_end(sc) else built).design
+        r = flight_runner(ClosedLoop(blowfly, sc, design=design)).fly()
         np.testing.assert_array_equal(reused.log.x, r.log.x)
         np.testing.assert_array_equal(reused.log.torque_commanded, r.log.torque_commanded)
     a, b = (fly_run(t, study.setup).log.x for t in study.tasks[::2])

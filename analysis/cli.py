@@ -1092,7 +1092,7 @@ def cmd_fly(args) -> int:
         return _no_solution(e.error)
     except TrimError as e:  # no hover to design the loop about (e.g. in a strong headwind)
         return _no_solution(e)
-    from .controllers import flight_runner
+    from .compiled_loop import flight_runner
 
     # the LQR and its filter compile into the loop, end to end; the QPs are solved from
     # Python between the compiled wingbeats (analysis.controllers)

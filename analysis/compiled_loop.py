@@ -66,6 +66,7 @@ from vifs_sym.integrators import (
 from vifs_sym.layout import Layout
 
 from .closed_loop import APPLIED, ClosedLoop, FlightLog, FlightResult, summarize
+from .controllers import compiles_end_to_end
 
 # the logs of one wingbeat, as one output vector
 BEAT_LOG = Layout([("log", ["torque_commanded", "torque_applied", "saturated", "power",
@@ -376,3 +377,11 @@ class CompiledLoop:
             state_names=list(plant.state.names), body=body, estimate_names=list(d.states),
             reading_names=[] if kf is None else list(kf.measurement.names), solver=[])
 
+
+
+def flight_runner(loop: ClosedLoop) -> ClosedLoop | CompiledLoop:
+    """What flies a built loop as `vifs fly` and the studies fly it: the loop compiled end to
+    end where its controller's registry entry says so (analysis.controllers), else the loop
+    itself (the controller from Python between the compiled wingbeats). Both have
+    fly(progress) and rerun(scenario)."""
+    return CompiledLoop(loop) if compiles_end_to_end(loop.scenario) else loop

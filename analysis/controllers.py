@@ -10,7 +10,8 @@ whether a flight compiles end to end all read CONTROLLERS. Adding a controller i
 A build function takes the design model the loop controls (ocp.design.DesignModel), the
 Scenario (analysis.closed_loop: feedback, weights, horizons) and the Plan to track (None for
 hover), and returns the controller. The controllers' modules are imported when one is built,
-not here: the CLI reads this table at start-up.
+not here: the CLI reads this table at start-up. This module imports neither the loop nor the
+compiled loop (they read it), so the scenarios are not annotated here.
 """
 
 from __future__ import annotations
@@ -24,12 +25,10 @@ if TYPE_CHECKING:
     from ocp.design import DesignModel
     from ocp.tracking import Plan
 
-    from .closed_loop import ClosedLoop, Scenario
-
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    build: Callable[[DesignModel, Scenario, Plan | None], Controller]
+    build: Callable[..., Controller]  # (design, scenario, plan) -> the controller
     input_weight: float  # the default (ocp.lqr.bryson_weights), where the scenario has none
     label: str  # as the reports name it
     help: str  # one line for `vifs fly --help`
@@ -41,23 +40,23 @@ class ControllerSpec:
     solver: str | None = None  # the QP solver the report names beside its iterations
 
 
-def position_fed_back(scenario: Scenario) -> bool:
+def position_fed_back(scenario) -> bool:
     """The feedback measures the position (motion capture, or the true state)."""
     return scenario.feedback != "onboard"
 
 
-def input_weight(scenario: Scenario) -> float:
+def input_weight(scenario) -> float:
     return scenario.input_weight or CONTROLLERS[scenario.controller].input_weight
 
 
-def integral_action(scenario: Scenario) -> bool:
+def integral_action(scenario) -> bool:
     """Integral action on the position (ocp.lqr.LQR): by default with motion capture, the
     setup that holds a position; the truth feedback stays the design model's own closed loop
     (what the control study's multipliers describe) unless asked."""
     return scenario.feedback == "mocap" if scenario.integral is None else scenario.integral
 
 
-def build_lqr(design: DesignModel, scenario: Scenario, plan: Plan | None) -> Controller:
+def build_lqr(design: DesignModel, scenario, plan: Plan | None) -> Controller:
     """The LQR; with a plan, feedforward of the plan and feedback of its deviation."""
     from ocp.lqr import LQR
     from ocp.tracking import Tracking
@@ -67,14 +66,14 @@ def build_lqr(design: DesignModel, scenario: Scenario, plan: Plan | None) -> Con
     return lqr if plan is None else Tracking(lqr, plan)
 
 
-def build_mpc(design: DesignModel, scenario: Scenario, plan: Plan | None) -> Controller:
+def build_mpc(design: DesignModel, scenario, plan: Plan | None) -> Controller:
     from ocp.mpc import LinearMPC
 
     return LinearMPC(design, horizon=scenario.horizon, position=position_fed_back(scenario),
                      input_weight=input_weight(scenario), integral=integral_action(scenario))
 
 
-def build_nmpc(design: DesignModel, scenario: Scenario, plan: Plan | None) -> Controller:
+def build_nmpc(design: DesignModel, scenario, plan: Plan | None) -> Controller:
     """No integral action: the NMPC's model has no position sum (it tracks the plan's
     positions directly)."""
     from ocp.nmpc import NonlinearMPC
@@ -105,22 +104,10 @@ CONTROLLERS: dict[str, ControllerSpec] = {
 }
 
 
-def compiles_end_to_end(scenario: Scenario) -> bool:
+def compiles_end_to_end(scenario) -> bool:
     """Whether `vifs fly` flies this scenario's loop compiled end to end."""
     return CONTROLLERS[scenario.controller].compiles_end_to_end and scenario.maneuver is None
 
 
-def flight_runner(loop: ClosedLoop):
-    """What flies a built loop as `vifs fly` and the studies fly it: the loop compiled end to
-    end (analysis.compiled_loop.CompiledLoop) where its controller's entry says so, else the
-    loop itself (the controller from Python between the compiled wingbeats). Both have
-    fly(progress) and rerun(scenario)."""
-    if not compiles_end_to_end(loop.scenario):
-        return loop
-    from .compiled_loop import CompiledLoop
-
-    return CompiledLoop(loop)
-
-
-__all__ = ["CONTROLLERS", "ControllerSpec", "compiles_end_to_end", "flight_runner",
-           "input_weight", "integral_action", "position_fed_back"]
+__all__ = ["CONTROLLERS", "ControllerSpec", "compiles_end_to_end", "input_weight",
+           "integral_action", "position_fed_back"]

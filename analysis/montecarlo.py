@@ -121,13 +121,13 @@ _BUILT: dict = {}  # (species, sets, repr of the structure) -> loop, per worker 
 
 def _built(species: str, sets: list, structure):
     """A loop of this vehicle and scenario structure (Scenario.structure), compiled end to
-    end where its controller is (analysis.controllers.flight_runner), built once per worker
+    end where its controller is (analysis.compiled_loop.flight_runner), built once per worker
     process (its design a memo of the cache: made once, loaded by every later worker): the
     runs rerun it with their own numbers (ClosedLoop.rerun)."""
     import vifs_sym as vs
 
     from .closed_loop import ClosedLoop
-    from .controllers import flight_runner
+    from .compiled_loop import flight_runner
 
     key = (species, json.dumps(sets), repr(structure))
     if key not in _BUILT:

@@ -220,7 +220,8 @@ def test_a_rerun_loop_flies_as_a_loop_built_for_the_run(blowfly):
     numbers (start, seed, gust, mass and inertia): every run's trajectory and torques are
     those of a loop built for that run alone, to the last bit."""
     from analysis.closed_loop import ClosedLoop
-    from analysis.controllers import compiles_end_to_end, flight_runner
+    from analysis.compiled_loop import flight_runner
+    from analysis.controllers import compiles_end_to_end
     from analysis.montecarlo import _built, fly_run, scenario_of
 
     study = make_montecarlo("blowfly_mfi", [], 2, ["lqr", "mpc"], duration=0.2,

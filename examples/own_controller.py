@@ -2,18 +2,21 @@
 
     python examples/own_controller.py [--feedback truth|onboard] [--duration 0.3]
 
-analysis.closed_loop.ClosedLoop designs the plant's linear model at the wingbeat rate (the
-exact one-wingbeat map of the full flapping model with its actuators, ocp.design), the Kalman
-filter on the onboard sensors and a controller; `fly()` calls, once per wingbeat,
+analysis.closed_loop.loop_design gives the plant's linear model at the wingbeat rate that the
+loop designs on (the exact one-wingbeat map of the full flapping model with its actuators,
+ocp.design); build your controller on it and pass it to the loop,
+`ClosedLoop(insect, scenario, design=design, controller=yours)`, which adds the Kalman filter on
+the onboard sensors and the plant. `fly()` calls, once per wingbeat,
 
-    v = loop.controller.step(estimate)
+    v = controller.step(estimate)
 
-where estimate is the deviation from the hover orbit over `loop.design.states` (the body's 12
+where estimate is the deviation from the hover orbit over `design.states` (the body's 12
 states, the wings' 8, the previous command's 6: with --feedback truth the true deviation, else
 the filter's estimate) and v the next wingbeat's 6 control axes (rad, from the hover orbit:
-`loop.design.axes`). Replace `loop.controller` with your own (ocp.lqr.Controller is the
-interface) and fly: the wing-trajectory generator, the thorax's saturation, the sensors, the
-noise and the summary are those of `vifs fly`.
+`design.axes`). ocp.control_interface.Controller is the interface; the wing-trajectory
+generator, the thorax's saturation, the sensors, the noise and the summary are those of
+`vifs fly`. (To fly it from `vifs fly --controller`, give it an entry in
+analysis.controllers.CONTROLLERS.)
 
 The controller here: a discrete LQR of your own weights on the body's attitude, velocity and
 rates alone (no position: nothing onboard measures it), with each command clipped to a rate
@@ -29,8 +32,8 @@ import numpy as np
 import scipy.linalg
 
 import vifs_sym as vs
-from analysis.closed_loop import ClosedLoop, Scenario
-from ocp.lqr import Controller
+from analysis.closed_loop import ClosedLoop, Scenario, loop_design
+from ocp.control_interface import Controller
 
 
 class AttitudeLQR(Controller):
@@ -78,8 +81,8 @@ def main(argv=None) -> dict:
     ins = vs.Insect.preset(args.species)
     sc = Scenario(controller="lqr", feedback=args.feedback, duration=args.duration,
                   start={"roll": math.radians(5), "pitch": math.radians(5)})
-    loop = ClosedLoop(ins, sc)  # the design, the filter and the plant; its own LQR replaced
-    loop.controller = AttitudeLQR(loop.design)
+    design = loop_design(ins, sc)  # the model the loop designs on
+    loop = ClosedLoop(ins, sc, design=design, controller=AttitudeLQR(design))
     r = loop.fly()
     s = r.summary
     rec = s["attitude_recovery_time_s"]

@@ -56,6 +56,8 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
+from vifs_sym.params import shown
+
 from .io import atomic_open, write_json
 
 TABLE, MANIFEST = "results.csv", "manifest.json"
@@ -209,11 +211,6 @@ def run_task(evaluate: str, setup: dict, task: dict) -> dict:
 # --- the client's side -------------------------------------------------------------------------
 
 
-def _cut(value, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[:limit - 3] + "..."
-
-
 def _damaged(path: Path, what: str) -> StudyError:
     return StudyError(f"--resume: {str(path)!r} is damaged: {what}; it is left as it is (move it "
                       "away, or mend it, to go on)")
@@ -247,16 +244,16 @@ def _check_rows(path: Path, study: Study, lines: list[list[str]]) -> list[dict]:
         row = dict(zip(study.columns, (_parse(c) for c in line), strict=True))
         task = row["task"]
         if type(task) is not int or task not in tasks:
-            raise _damaged(path, f"line {n}: task {_cut(task)} is not one of the study's "
+            raise _damaged(path, f"line {n}: task {shown(task, 60)} is not one of the study's "
                                  f"tasks (0 to {len(tasks) - 1})")
         if task in seen:
             raise _damaged(path, f"line {n}: a second row of task {task}")
         if row["status"] not in STATUSES:
-            raise _damaged(path, f"line {n}: status {_cut(row['status'])}; expected "
+            raise _damaged(path, f"line {n}: status {shown(row['status'], 60)}; expected "
                                  f"{' or '.join(STATUSES)}")
         for k in study.inputs:
             if row[k] != tasks[task][k]:
-                raise _damaged(path, f"line {n}: {k} = {_cut(row[k])}, where task {task} has "
+                raise _damaged(path, f"line {n}: {k} = {shown(row[k], 60)}, where task {task} has "
                                      f"{tasks[task][k]!r}")
         seen.add(task)
         rows.append(row)
@@ -276,8 +273,9 @@ def check_resume(directory: Path, study: Study) -> list[dict]:
         if isinstance(command, list):
             command = " ".join(str(c) for c in command)
         raise StudyError(f"--resume: {str(directory)!r} holds another study "
-                         f"({_cut(old.get('kind'))}, {_cut(old.get('n_tasks'))} tasks, command "
-                         f"{_cut(command, 200)}); expected the same study's command")
+                         f"({shown(old.get('kind'), 60)}, {shown(old.get('n_tasks'), 60)} "
+                         f"tasks, command {shown(command, 200)}); expected the same study's "
+                         "command")
     if not tpath.is_file():
         return []
     try:
@@ -367,7 +365,10 @@ def check_scheduler(address: str, timeout: float | None = None) -> None:
     from urllib.parse import urlsplit
 
     timeout = CONNECT_TIMEOUT_S if timeout is None else timeout
-    where = f"--scheduler {_cut(address, 80)[1:-1]}"
+    shown_address = repr(address)[1:-1]  # escaped, so a newline in it stays one line
+    if len(shown_address) > 80:
+        shown_address = shown_address[:77] + "..."
+    where = f"--scheduler {shown_address}"
     try:
         url = urlsplit(address)
         host, port = url.hostname, url.port
@@ -437,9 +438,9 @@ def _first_message(scheme: str, host: str, port: int, timeout: float) -> dict:
 
         first = loads(unpack_frames(data))
     except Exception:  # noqa: BLE001 - whatever does not decode is not a scheduler's message
-        raise ValueError(f"its first message does not decode: {_cut(data)}") from None
+        raise ValueError(f"its first message does not decode: {shown(data, 60)}") from None
     if not (isinstance(first, dict) and {"compression", "python"} <= set(first)):
-        raise ValueError(f"its first message is {_cut(first)}")
+        raise ValueError(f"its first message is {shown(first, 60)}")
     return first
 
 
